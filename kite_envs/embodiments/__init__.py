@@ -1,0 +1,93 @@
+"""Embodiments: the robots of the suite, each on the floating wrist.
+
+>>> from kite_envs import embodiments
+>>> embodiments.names()
+('Gripper', 'ShadowHand', 'WujiHand', 'AllegroHand', 'Composite')
+>>> hand = embodiments.load("WujiHand")
+>>> hand.num_joints, len(hand.template)
+(26, 258)
+
+``load`` also takes short aliases (``shadow``, ``wuji``, ``allegro``, ``gripper``,
+``composite``; case-insensitive), the name of an embodiment added with
+:func:`register`, or the path of a URDF/MJCF file.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+from pathlib import Path
+from typing import Callable
+
+from kite_envs.embodiments import allegro_hand, composite, gripper, shadow_hand, wuji_hand
+from kite_envs.embodiments.base import Embodiment
+from kite_envs.embodiments.imported import RobotFileError, check_name, default_name, load_robot_file
+from kite_envs.embodiments.wrist import WRIST_JOINTS, WRIST_RANGES
+
+__all__ = ["Embodiment", "RobotFileError", "WRIST_JOINTS", "WRIST_RANGES", "names", "registered", "load",
+           "register"]
+
+_BUILTIN: dict[str, Callable[[], Embodiment]] = {
+    "Gripper": gripper.make,
+    "ShadowHand": shadow_hand.make,
+    "WujiHand": wuji_hand.make,
+    "AllegroHand": allegro_hand.make,
+    "Composite": composite.make,
+}
+_ALIASES = {"shadow": "ShadowHand", "wuji": "WujiHand", "allegro": "AllegroHand"}
+_USER: dict[str, Embodiment] = {}
+
+
+def names() -> tuple[str, ...]:
+    """Names of the five built-in embodiments."""
+    return tuple(_BUILTIN)
+
+
+def registered() -> tuple[str, ...]:
+    """Built-in names followed by those added with :func:`register`."""
+    return names() + tuple(_USER)
+
+
+def canonical_name(name: str) -> str:
+    """``"shadow"``/``"shadowhand"``/``"ShadowHand"`` -> ``"ShadowHand"``; unknown names raise."""
+    lookup = {n.lower(): n for n in registered()}
+    lookup.update(_ALIASES)
+    key = name.lower()
+    if key not in lookup:
+        raise ValueError(f"unknown embodiment {name!r}; valid names: {', '.join(registered())} "
+                         f"(aliases: {', '.join(_ALIASES)}), or the path of a .urdf/.xml robot file")
+    return lookup[key]
+
+
+@lru_cache(maxsize=None)
+def _builtin(name: str) -> Embodiment:
+    return _BUILTIN[name]()
+
+
+def load(name_or_path: str | Path) -> Embodiment:
+    """An :class:`Embodiment` by name (built-in, alias or registered) or from a robot file.
+
+    Built-ins are built once per process and shared (they are immutable); ``spec()``
+    still returns a fresh ``MjSpec`` on every call.
+    """
+    text = str(name_or_path)
+    if isinstance(name_or_path, Path) or text.lower().endswith((".urdf", ".xml", ".mjcf")):
+        return load_robot_file(text)
+    name = canonical_name(text)
+    return _USER[name] if name in _USER else _builtin(name)
+
+
+def register(path: str | Path, name: str | None = None) -> Embodiment:
+    """Import a URDF/MJCF robot and make it loadable by ``name`` (default: from the file name).
+
+    Use :func:`kite_envs.register_embodiment` to also register its environments.
+
+    Raises:
+        RobotFileError: the file cannot become an embodiment (message names the problem).
+        ValueError: the name is taken by a built-in or is not letters and digits.
+    """
+    name = check_name(name or default_name(path))
+    if name.lower() in {n.lower() for n in names()} or name.lower() in _ALIASES:
+        raise ValueError(f"embodiment name {name!r} is taken by a built-in; pass name=...")
+    embodiment = load_robot_file(path, name)
+    _USER[name] = embodiment
+    return embodiment
