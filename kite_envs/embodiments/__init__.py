@@ -63,15 +63,18 @@ def _builtin(name: str) -> Embodiment:
     return _BUILTIN[name]()
 
 
-def load(name_or_path: str | Path) -> Embodiment:
+def load(name_or_path: str | Path, name: str | None = None) -> Embodiment:
     """An :class:`Embodiment` by name (built-in, alias or registered) or from a robot file.
 
     Built-ins are built once per process and shared (they are immutable); ``spec()``
-    still returns a fresh ``MjSpec`` on every call.
+    still returns a fresh ``MjSpec`` on every call. ``name`` names a robot loaded from
+    a file (default: from the file name).
     """
     text = str(name_or_path)
     if isinstance(name_or_path, Path) or text.lower().endswith((".urdf", ".xml", ".mjcf")):
-        return load_robot_file(text)
+        if name and name in _USER and _USER[name].source == Path(text).expanduser().resolve():
+            return _USER[name]
+        return load_robot_file(text, name)
     name = canonical_name(text)
     return _USER[name] if name in _USER else _builtin(name)
 

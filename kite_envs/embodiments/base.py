@@ -15,6 +15,7 @@ else is derived from the compiled model, so built-in and imported robots behave 
 from __future__ import annotations
 
 from functools import cached_property
+from pathlib import Path
 from typing import Any, Callable
 
 import mujoco
@@ -41,6 +42,8 @@ class Embodiment:
                  template_size: int = 256) -> None:
         self.name = name
         self.description = description
+        #: The robot file an imported embodiment was read from (None for built-ins).
+        self.source: Path | None = None
         self._build_spec = build_spec
         self.model: mujoco.MjModel = build_spec().compile()
         model = self.model

@@ -82,6 +82,7 @@ def load_robot_file(path: str | Path, name: str | None = None) -> Embodiment:
         raise
     except ValueError as err:
         raise RobotFileError(f"{path}: {err}") from err
+    embodiment.source = path
     if embodiment.num_joints == 6:
         raise RobotFileError(f"{path}: {_NO_JOINTS}")
     _check_extent(path, embodiment)

@@ -57,6 +57,9 @@ def _load_shadow_spec() -> mujoco.MjSpec:
         spec.delete(tendon)
     for site in list(spec.sites):
         spec.delete(site)
+    for texture in list(spec.textures):
+        if texture.type == mujoco.mjtTexture.mjTEXTURE_SKYBOX:  # scenes bring their own backdrop
+            spec.delete(texture)
     for element in spec.bodies + spec.joints + spec.geoms + spec.actuators:
         element.name = element.name.removeprefix(_PREFIX)
     for actuator in spec.actuators:

@@ -1,0 +1,316 @@
+"""``KiteEnv``: one task, one embodiment, MuJoCo physics, point-cloud observations.
+
+Timing: physics at 500 Hz (``TIMESTEP``), control at 20 Hz; one ``step`` = 25 physics
+steps, during which the servo targets move linearly from the previous target to the new
+one.
+
+Action: ``Box(n,)`` of absolute joint-position targets in joint units (m, rad), order
+``embodiment.joint_names``, bounds = joint limits. Out-of-bounds values are clipped;
+each step the target may move at most ``max_delta`` per joint from the previous target
+(rate limit, see :func:`rate_limits`); NaN/inf actions or a wrong shape raise
+``ValueError`` and leave the state untouched.
+
+Observation (``Dict``):
+    ``point_cloud``   (N, 3) float32, world frame, m: task objects seen by the depth cameras;
+    ``point_features`` (N, F) float32 flags: column 0 = a real point (0 only when nothing
+                       is visible and the cloud is zero-filled), then one column per
+                       task-relevant part (``task.feature_names``: target key, pump head);
+    ``qpos``          (n,) float32, the robot's actuated joint positions (agents that must
+                       not see the robot ignore it).
+
+``info`` every step: ``contact_points`` (K, 3) and ``contact_normals`` (K, 3) on the
+object surfaces (normals out of the object), ``contact_links`` (K,) robot link names,
+``is_success``, the task's privileged state (``object_pos``, ``key_press``, ...), and
+``unstable`` / ``failure`` (a reason string) when the episode ended that way.
+
+Reward: ``reward_type="sparse"`` gives 1.0 on a success step, else 0; ``"dense"`` gives
+the task's shaped reward in [0, 1] (see each task's docstring).
+
+Termination: success (if ``terminate_on_success``) or task failure; ``gym.make``
+adds the task's time limit (truncation). If MuJoCo reports instability the state is
+rolled back to the last good one and the episode is truncated with ``info["unstable"]``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+from gymnasium import spaces
+
+from kite_envs import embodiments
+from kite_envs.contacts import ContactExtractor
+from kite_envs.embodiments.base import Embodiment
+from kite_envs.scene import CONTROL_DT, ROBOT_PREFIX, TIMESTEP, attach_robot, default_cameras, new_scene_spec
+from kite_envs.sensing import RayCaster
+from kite_envs.tasks import Task, make_task
+
+SUBSTEPS = int(round(CONTROL_DT / TIMESTEP))
+_INTERPOLATION_CHUNKS = 5  # servo targets are ramped in this many pieces per step
+_SETTLE_STEPS = 50  # physics steps at reset so objects come to rest on the table
+HOME_CLEARANCE = 0.24  # m: lowest robot point above the table at the home pose
+HOME_XY = (-0.10, 0.0)  # m
+_BAD_WARNINGS = (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL)
+
+
+def rate_limits(embodiment: Embodiment) -> np.ndarray:
+    """(n,) largest change of each joint target per step: wrist 0.025 m / 0.15 rad,
+    hand hinges 0.25 rad, hand slides 0.0075 m (0.5 m/s, 3 rad/s, 5 rad/s, 0.15 m/s)."""
+    model = embodiment.model
+    limits = []
+    for i, name in enumerate(embodiment.joint_names):
+        slide = int(model.jnt_type[model.joint(name).id]) == int(mujoco.mjtJoint.mjJNT_SLIDE)
+        if i < 6:
+            limits.append(0.025 if slide else 0.15)
+        else:
+            limits.append(0.0075 if slide else 0.25)
+    return np.array(limits)
+
+
+def home_pose(embodiment: Embodiment) -> np.ndarray:
+    """(n,) start configuration: fingers at zero (clipped into range), wrist unrotated at
+    ``HOME_XY`` and high enough that the lowest template point is ``HOME_CLEARANCE`` up."""
+    q = embodiment.clip(np.zeros(embodiment.num_joints))
+    q[:6] = 0.0
+    lowest = embodiment.fk(q[None])[0][0, :, 2].min()
+    q[:3] = [HOME_XY[0], HOME_XY[1], HOME_CLEARANCE - lowest]
+    return embodiment.clip(q)
+
+
+class KiteEnv(gym.Env):
+    """A task performed by an embodiment; see the module docstring for the contract.
+
+    Args:
+        task: task name (``CubePick``, ``KeyboardPress``, ``BottlePump``) or a ``Task``.
+        embodiment: embodiment name/alias, a robot file path, or an ``Embodiment``.
+        embodiment_name: name for an embodiment loaded from a file path.
+        num_points: N, points per cloud.
+        num_cameras: virtual depth cameras (1-4) around the table.
+        camera_resolution: rays per camera side (resolution x resolution rays).
+        depth_noise: std of Gaussian depth noise per ray, m.
+        reward_type: ``"sparse"`` or ``"dense"``.
+        terminate_on_success: end the episode on success.
+        render_mode: ``None``, ``"rgb_array"`` or ``"human"``.
+        render_width, render_height: pixels of ``rgb_array`` frames.
+    """
+
+    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": int(round(1 / CONTROL_DT))}
+
+    def __init__(self, task: str | Task = "CubePick", embodiment: str | Path | Embodiment = "Gripper", *,
+                 embodiment_name: str | None = None, num_points: int = 512, num_cameras: int = 3,
+                 camera_resolution: int = 40, depth_noise: float = 0.0, reward_type: str = "sparse",
+                 terminate_on_success: bool = True, render_mode: str | None = None, render_width: int = 480,
+                 render_height: int = 360) -> None:
+        if reward_type not in ("sparse", "dense"):
+            raise ValueError(f"reward_type must be 'sparse' or 'dense', got {reward_type!r}")
+        if render_mode not in (None, *self.metadata["render_modes"]):
+            raise ValueError(f"render_mode must be None, 'rgb_array' or 'human', got {render_mode!r}")
+        if not isinstance(camera_resolution, int) or camera_resolution < 4:
+            raise ValueError(f"camera_resolution must be an int >= 4, got {camera_resolution!r}")
+        self.task: Task = make_task(task) if isinstance(task, str) else task
+        if isinstance(embodiment, Embodiment):
+            self.embodiment = embodiment
+        else:
+            self.embodiment = embodiments.load(embodiment, name=embodiment_name)
+        self.reward_type = reward_type
+        self.terminate_on_success = terminate_on_success
+        self.render_mode = render_mode
+        self._render_size = (render_height, render_width)
+
+        scene = new_scene_spec(f"{self.task.name}-{self.embodiment.name}")
+        self.task.build(scene)
+        attach_robot(scene, self.embodiment)
+        self.model = scene.compile()
+        self.data = mujoco.MjData(self.model)
+        self.task.bind(self.model)
+        self._bind_robot()
+
+        self.cameras = default_cameras(num_cameras, camera_resolution)
+        object_geoms = self.task.object_geoms(self.model)
+        self._object_geoms = object_geoms
+        self.caster = RayCaster(self.model, self.cameras, object_geoms,
+                                [object_geoms] + self.task.feature_geoms(self.model), num_points, depth_noise)
+        self.contacts = ContactExtractor(self.model, self._robot_geoms, object_geoms)
+
+        n = self.embodiment.num_joints
+        lo, hi = self.embodiment.joint_limits.T
+        self.action_space = spaces.Box(lo.astype(np.float32), hi.astype(np.float32), dtype=np.float32)
+        margin = 0.05  # measured joints may sit slightly past soft limits
+        num_features = 1 + len(self.task.feature_names)
+        self.observation_space = spaces.Dict({
+            "point_cloud": spaces.Box(-2.0, 2.0, shape=(num_points, 3), dtype=np.float32),
+            "point_features": spaces.Box(0.0, 1.0, shape=(num_points, num_features), dtype=np.float32),
+            "qpos": spaces.Box((lo - margin).astype(np.float32), (hi + margin).astype(np.float32), dtype=np.float32),
+        })
+        self._qpos_low, self._qpos_high = self.observation_space["qpos"].low, self.observation_space["qpos"].high
+        self.max_delta = rate_limits(self.embodiment)
+        self.home = home_pose(self.embodiment)
+        self._target = self.home.copy()
+        self._cloud_rng = np.random.default_rng(0)
+        self._renderer: mujoco.Renderer | None = None
+        self._viewer: Any = None
+        self._good_state: np.ndarray | None = None
+        self._state_spec = mujoco.mjtState.mjSTATE_INTEGRATION
+        self._steps = 0
+
+    # ------------------------------------------------------------------ setup
+    def _bind_robot(self) -> None:
+        model, emb = self.model, self.embodiment
+        self._act_qadr = np.array([model.jnt_qposadr[model.joint(ROBOT_PREFIX + j).id] for j in emb.joint_names])
+        for i, name in enumerate(emb.joint_names):  # action i drives actuator i
+            if model.joint(model.actuator_trnid[i, 0]).name != ROBOT_PREFIX + name:
+                raise RuntimeError(f"scene actuator {i} does not drive {name}")
+        self._robot_qadr = np.array([model.jnt_qposadr[model.joint(ROBOT_PREFIX + emb.model.joint(j).name).id]
+                                     for j in range(emb.model.njnt)])
+        self._robot_dofadr = np.array([model.jnt_dofadr[model.joint(ROBOT_PREFIX + emb.model.joint(j).name).id]
+                                       for j in range(emb.model.njnt)])
+        self._robot_bodies = np.array([b for b in range(model.nbody) if model.body(b).name.startswith(ROBOT_PREFIX)])
+        robot_set = set(self._robot_bodies.tolist())
+        self._robot_geoms = np.array([g for g in range(model.ngeom) if int(model.geom_bodyid[g]) in robot_set])
+        self._body_names = np.array([model.body(b).name.removeprefix(ROBOT_PREFIX) for b in range(model.nbody)],
+                                    dtype=object)
+
+    # ------------------------------------------------------------------ API
+    @property
+    def robot_qpos(self) -> np.ndarray:
+        """(n,) actuated joint positions, m / rad (a copy)."""
+        return self.data.qpos[self._act_qadr].copy()
+
+    @property
+    def target(self) -> np.ndarray:
+        """(n,) the servo targets after rate limiting (a copy)."""
+        return self._target.copy()
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        # Independent streams: the scene's randomisation does not depend on observation options.
+        task_rng, cloud_rng = self.np_random.spawn(2)
+        self._cloud_rng = cloud_rng
+        mujoco.mj_resetData(self.model, self.data)
+        self.data.qpos[self._robot_qadr] = self.embodiment.full_qpos(self.home)
+        self.data.ctrl[: len(self.home)] = self.home
+        self._target = self.home.copy()
+        self.task.reset(self.model, self.data, task_rng)
+        self.caster.set_features([self._object_geoms] + self.task.feature_geoms(self.model))
+        mujoco.mj_forward(self.model, self.data)
+        mujoco.mj_step(self.model, self.data, nstep=_SETTLE_STEPS)
+        self.data.time = 0.0
+        self._steps = 0
+        self._save_good_state()
+        mujoco.mj_fwdPosition(self.model, self.data)
+        status = self._status()
+        return self._observation(), self._info(status)
+
+    def step(self, action):
+        action = self._check_action(action)
+        previous = self._target
+        target = previous + np.clip(action - previous, -self.max_delta, self.max_delta)
+        warnings_before = self._warning_count()
+        per_chunk = SUBSTEPS // _INTERPOLATION_CHUNKS
+        n = len(target)
+        for k in range(1, _INTERPOLATION_CHUNKS + 1):
+            self.data.ctrl[:n] = previous + (target - previous) * (k / _INTERPOLATION_CHUNKS)
+            mujoco.mj_step(self.model, self.data, nstep=per_chunk)
+        self._target = target
+        self._steps += 1
+        unstable = self._check_stability(warnings_before)
+        mujoco.mj_fwdPosition(self.model, self.data)
+        status = self._status()
+        reward = float(status.success) if self.reward_type == "sparse" else status.dense_reward
+        terminated = bool((status.success and self.terminate_on_success) or status.failure)
+        info = self._info(status)
+        if unstable:
+            info["unstable"] = unstable
+        if status.failure:
+            info["failure"] = status.failure_reason
+        if self.render_mode == "human":
+            self.render()
+        return self._observation(), reward, terminated, bool(unstable), info
+
+    def render(self):
+        if self.render_mode == "rgb_array":
+            if self._renderer is None:
+                height, width = self._render_size
+                self.model.vis.global_.offwidth = max(self.model.vis.global_.offwidth, width)
+                self.model.vis.global_.offheight = max(self.model.vis.global_.offheight, height)
+                self._renderer = mujoco.Renderer(self.model, height, width)
+            camera = mujoco.MjvCamera()
+            camera.lookat[:] = [0.0, 0.0, 0.14]
+            camera.distance, camera.azimuth, camera.elevation = 1.05, 135.0, -22.0
+            self._renderer.update_scene(self.data, camera)
+            return self._renderer.render()
+        if self.render_mode == "human":
+            if self._viewer is None:
+                from mujoco import viewer  # needs a display
+
+                self._viewer = viewer.launch_passive(self.model, self.data)
+            self._viewer.sync()
+        return None
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+        if self._viewer is not None:
+            self._viewer.close()
+            self._viewer = None
+
+    # ------------------------------------------------------------------ internals
+    def _check_action(self, action: Any) -> np.ndarray:
+        try:
+            a = np.asarray(action, dtype=np.float64)
+        except (TypeError, ValueError) as err:
+            raise ValueError(f"action must be an array of {self.embodiment.num_joints} floats: {err}") from err
+        if a.shape != self.action_space.shape:
+            raise ValueError(f"action has shape {a.shape}; expected {self.action_space.shape} "
+                             f"(joint targets in the order of embodiment.joint_names)")
+        if not np.all(np.isfinite(a)):
+            bad = [self.embodiment.joint_names[i] for i in np.flatnonzero(~np.isfinite(a))]
+            raise ValueError(f"action contains NaN or inf for joints {bad}; nothing was applied")
+        return np.clip(a, self.action_space.low, self.action_space.high)
+
+    def _warning_count(self) -> int:
+        return int(sum(self.data.warning[w].number for w in _BAD_WARNINGS))
+
+    def _save_good_state(self) -> None:
+        size = mujoco.mj_stateSize(self.model, self._state_spec)
+        if self._good_state is None or self._good_state.size != size:
+            self._good_state = np.empty(size)
+        mujoco.mj_getState(self.model, self.data, self._good_state, self._state_spec)
+
+    def _check_stability(self, warnings_before: int) -> str:
+        finite = np.isfinite(self.data.qpos).all() and np.isfinite(self.data.qvel).all()
+        if finite and self._warning_count() == warnings_before:
+            self._save_good_state()
+            return ""
+        reason = ("MuJoCo reported unstable simulation (bad qpos/qvel/qacc)" if finite
+                  else "non-finite simulation state")
+        mujoco.mj_setState(self.model, self.data, self._good_state, self._state_spec)
+        self.data.ctrl[: len(self._target)] = self._target
+        return f"{reason} at t={self.data.time:.2f} s; state rolled back to the last good step"
+
+    def _status(self):
+        contacts = self.contacts.extract(self.data)
+        self._last_contacts = contacts
+        return self.task.evaluate(self.model, self.data, contacts, self._robot_bodies)
+
+    def _observation(self) -> dict[str, np.ndarray]:
+        cloud = self.caster.point_cloud(self.data, self._cloud_rng)
+        qpos = np.clip(self.data.qpos[self._act_qadr], self._qpos_low, self._qpos_high).astype(np.float32)
+        return {"point_cloud": np.clip(cloud.points, -2.0, 2.0), "point_features": cloud.features, "qpos": qpos}
+
+    def _info(self, status) -> dict[str, Any]:
+        contacts = self._last_contacts
+        info: dict[str, Any] = {
+            "contact_points": contacts.points,
+            "contact_normals": contacts.normals,
+            "contact_links": self._body_names[contacts.robot_bodies].astype(str),
+            "is_success": bool(status.success),
+            "time": float(self.data.time),
+        }
+        info.update(status.state)
+        return info
+

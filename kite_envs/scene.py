@@ -1,0 +1,102 @@
+"""Model assembly: the table-top scene every task is set in, with one robot attached.
+
+World frame: origin at the centre of the table top, z up, metres. The robot's wrist
+base frame coincides with the world frame (see :mod:`kite_envs.embodiments.wrist`),
+so its joint values are world coordinates of the wrist.
+
+Tasks add their objects to the scene spec; this module knows nothing about tasks.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from kite_envs.embodiments.base import Embodiment
+
+TIMESTEP = 0.002  # s, physics step
+CONTROL_DT = 0.05  # s, one env step (20 Hz)
+TABLE_HALF = (0.35, 0.35, 0.02)  # m; the top surface is the plane z = 0
+ROBOT_PREFIX = "robot/"
+OBJECT_CONTYPE, OBJECT_CONAFFINITY = 1, 1
+
+
+@dataclass(frozen=True)
+class DepthCamera:
+    """A virtual pinhole depth camera (ray cast), world frame.
+
+    Attributes:
+        position: (3,) m.  target: (3,) m, the point on the optical axis.
+        fovy: vertical field of view, degrees.  width, height: rays per row / column.
+    """
+
+    position: tuple[float, float, float]
+    target: tuple[float, float, float]
+    fovy: float = 50.0
+    width: int = 40
+    height: int = 40
+
+    def ray_directions(self) -> np.ndarray:
+        """(height*width, 3) unit ray directions, world frame, row-major from the top-left."""
+        forward = np.subtract(self.target, self.position).astype(float)
+        forward /= np.linalg.norm(forward)
+        right = np.cross(forward, [0.0, 0.0, 1.0])
+        right /= np.linalg.norm(right)
+        up = np.cross(right, forward)
+        half_h = math.tan(math.radians(self.fovy) / 2)
+        half_w = half_h * self.width / self.height
+        u = (np.arange(self.width) + 0.5) / self.width * 2 - 1
+        v = 1 - (np.arange(self.height) + 0.5) / self.height * 2
+        uu, vv = np.meshgrid(u * half_w, v * half_h)
+        dirs = forward + uu[..., None] * right + vv[..., None] * up
+        return (dirs / np.linalg.norm(dirs, axis=-1, keepdims=True)).reshape(-1, 3)
+
+
+def default_cameras(count: int = 3, resolution: int = 40) -> tuple[DepthCamera, ...]:
+    """``count`` (1-4) cameras on a 0.6 m circle, 0.45 m up, looking at the table centre."""
+    if not 1 <= count <= 4:
+        raise ValueError(f"camera count must be 1 to 4, got {count}")
+    cameras = []
+    for k in range(count):
+        azimuth = math.radians(30 + 360 * k / count)
+        cameras.append(DepthCamera(position=(0.6 * math.cos(azimuth), 0.6 * math.sin(azimuth), 0.45),
+                                   target=(0.0, 0.0, 0.05), width=resolution, height=resolution))
+    return tuple(cameras)
+
+
+def new_scene_spec(name: str) -> mujoco.MjSpec:
+    """Empty table-top scene: floor, table, lights, physics options (no robot, no objects)."""
+    spec = mujoco.MjSpec()
+    spec.modelname = name
+    spec.compiler.degree = False
+    spec.option.timestep = TIMESTEP
+    spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
+    spec.option.impratio = 5.0  # stiffer friction: grasped objects slip less
+    spec.visual.global_.offwidth = 640
+    spec.visual.global_.offheight = 480
+    spec.add_texture(name="backdrop", type=mujoco.mjtTexture.mjTEXTURE_SKYBOX,
+                     builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT, rgb1=[0.85, 0.88, 0.92], rgb2=[0.35, 0.4, 0.48],
+                     width=64, height=64)
+    world = spec.worldbody
+    world.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[2, 2, 0.05], pos=[0, 0, -0.75],
+                   rgba=[0.55, 0.55, 0.58, 1])
+    world.add_geom(name="table", type=mujoco.mjtGeom.mjGEOM_BOX, size=list(TABLE_HALF),
+                   pos=[0, 0, -TABLE_HALF[2]], rgba=[0.72, 0.62, 0.5, 1], friction=[0.8, 0.005, 0.0001],
+                   contype=OBJECT_CONTYPE, conaffinity=OBJECT_CONAFFINITY)
+    world.add_light(name="key_light", pos=[0.3, -0.5, 1.5], dir=[-0.2, 0.33, -1], diffuse=[0.7, 0.7, 0.7],
+                    castshadow=True)
+    world.add_light(name="fill_light", pos=[-0.6, 0.4, 1.2], dir=[0.5, -0.33, -1], diffuse=[0.35, 0.35, 0.35],
+                    castshadow=False)
+    world.add_camera(name="overview", pos=[0.55, -0.55, 0.5], xyaxes=[0.707, 0.707, 0, -0.3, 0.3, 0.9])
+    return spec
+
+
+def attach_robot(scene: mujoco.MjSpec, embodiment: Embodiment) -> None:
+    """Attach the robot at the world origin; its elements get the ``robot/`` prefix."""
+    robot = embodiment.spec()
+    frame = scene.worldbody.add_frame(name="robot_base")
+    frame.attach_body(robot.body("kite_wrist"), ROBOT_PREFIX, "")

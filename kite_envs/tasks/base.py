@@ -1,0 +1,123 @@
+"""The task interface: scene objects, per-episode randomisation, success, reward, plan.
+
+A task adds its objects to the scene spec (names start with ``obj/``), then, bound to
+the compiled model, randomises them from the episode's generator and judges the
+simulated state. It never touches the robot: objects move only through contact.
+
+Units: metres, radians, seconds; world frame (origin at the table-top centre, z up);
+quaternions (w, x, y, z).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from kite_envs.contacts import ContactSet
+
+OBJ = "obj/"
+
+
+@dataclass
+class TaskStatus:
+    """What a task makes of the current simulated state.
+
+    Attributes:
+        success: the success condition holds (see each task's docstring).
+        failure: an unrecoverable state (object off the table, bottle tipped...).
+        failure_reason: a few words when ``failure``.
+        dense_reward: shaped reward in [0, 1] (see each task's docstring).
+        state: privileged task state for ``info`` (arrays and floats).
+    """
+
+    success: bool
+    failure: bool
+    dense_reward: float
+    state: dict[str, Any]
+    failure_reason: str = ""
+
+
+@dataclass(frozen=True)
+class GraspGoal:
+    """Expert plan: grasp a box-like object and lift it.
+
+    centre (3,) m world; half_extents (3,) m in the object frame; yaw (rad) of the
+    object about world z; lift (m) above the resting height.
+    """
+
+    centre: np.ndarray
+    half_extents: np.ndarray
+    yaw: float
+    lift: float
+
+
+@dataclass(frozen=True)
+class PressGoal:
+    """Expert plan: press a point straight down (world -z).
+
+    point (3,) m on top of the part to press; radius (m) of the part's top;
+    travel (m) to push beyond the rest position; yaw (rad) of the part's layout;
+    keep_out (K, 3) m, tops of parts not to touch (may be empty).
+    """
+
+    point: np.ndarray
+    radius: float
+    travel: float
+    yaw: float
+    keep_out: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+
+
+class Task:
+    """Base class; see :class:`~kite_envs.tasks.cube_pick.CubePick` for a complete example."""
+
+    #: Env-id name, e.g. "CubePick".
+    name: str = ""
+    #: Control steps per episode (20 Hz).
+    horizon: int = 100
+    #: Names of the point-feature columns after the first ("relevant" parts), one per column.
+    feature_names: tuple[str, ...] = ()
+
+    # -- building ------------------------------------------------------------------
+    def build(self, scene: mujoco.MjSpec) -> None:
+        """Add the task's bodies to ``scene`` (called once per env)."""
+        raise NotImplementedError
+
+    def bind(self, model: mujoco.MjModel) -> None:
+        """Look up ids in the compiled scene (called once after compilation)."""
+        raise NotImplementedError
+
+    def object_geoms(self, model: mujoco.MjModel) -> np.ndarray:
+        """All geoms of the task's bodies: what the cameras see and contacts are taken on."""
+        return np.array([g for g in range(model.ngeom)
+                         if model.body(model.geom_bodyid[g]).name.startswith(OBJ)], dtype=np.int64)
+
+    def feature_geoms(self, model: mujoco.MjModel) -> list[np.ndarray]:
+        """One geom-id array per column of ``point_features``."""
+        return []
+
+    # -- episodes ------------------------------------------------------------------
+    def reset(self, model: mujoco.MjModel, data: mujoco.MjData, rng: np.random.Generator) -> None:
+        """Randomise the objects for a new episode (data is freshly reset; forward follows)."""
+        raise NotImplementedError
+
+    def evaluate(self, model: mujoco.MjModel, data: mujoco.MjData, contacts: ContactSet,
+                 robot_bodies: np.ndarray) -> TaskStatus:
+        """Judge the current state; called once per control step, in order."""
+        raise NotImplementedError
+
+    def expert_goals(self, model: mujoco.MjModel, data: mujoco.MjData) -> list[GraspGoal | PressGoal]:
+        """Privileged plan for the scripted expert (current episode)."""
+        raise NotImplementedError
+
+
+def body_z_axis(data: mujoco.MjData, body: int) -> np.ndarray:
+    """World direction of a body's z axis."""
+    return data.xmat[body].reshape(3, 3)[:, 2].copy()
+
+
+def yaw_quat(yaw: float) -> np.ndarray:
+    """Quaternion (w, x, y, z) of a rotation by ``yaw`` about world z."""
+    return np.array([np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)])
