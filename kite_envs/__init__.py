@@ -17,7 +17,7 @@ from kite_envs.embodiments import Embodiment, RobotFileError
 from kite_envs.registration import _install_unknown_id_message, env_ids, register_embodiment_envs
 from kite_envs.tasks import TASKS
 
-__all__ = ["Embodiment", "RobotFileError", "TASKS", "embodiments", "env_ids", "register_embodiment"]
+__all__ = ["Embodiment", "RobotFileError", "TASKS", "embodiments", "env_ids", "make_expert", "register_embodiment"]
 __version__ = "0.1.0"
 
 
@@ -44,3 +44,10 @@ def register_embodiment(path: str | Path, name: str | None = None) -> Embodiment
 for _name in embodiments.names():
     register_embodiment_envs(_name)
 _install_unknown_id_message()
+
+
+def make_expert(env):
+    """The privileged scripted expert for a KITE env (see :mod:`kite_envs.experts`)."""
+    from kite_envs.experts import make_expert as _make_expert
+
+    return _make_expert(env)

@@ -44,7 +44,7 @@ def add_parallel_jaw(parent: mujoco.MjsBody | mujoco.MjsFrame, spec: mujoco.MjSp
         jaw.add_joint(name=joint, type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[-sign, 0, 0],
                       range=[0.0, STROKE / 2], limited=mujoco.mjtLimited.mjLIMITED_TRUE,
                       damping=10.0, armature=0.01)
-        add_collision_geom(jaw, _BOX, (0.006, 0.012, 0.025), pos=(sign * 0.014, 0, 0.025),
+        add_collision_geom(jaw, _BOX, (0.006, 0.012, 0.0175), pos=(sign * 0.014, 0, 0.0175),
                            name=f"{prefix}{side}_finger")
         pad = add_collision_geom(jaw, _BOX, PAD_HALF, pos=(sign * PAD_HALF[0], 0, 0.035),
                                  rgba=PAD_RGBA, name=f"{prefix}{side}_pad")

@@ -22,7 +22,7 @@ WRIST_JOINTS: tuple[str, ...] = ("wrist_x", "wrist_y", "wrist_z", "wrist_roll", 
 #: Joint ranges (metres for slides, radians for hinges): a table-top workspace.
 WRIST_RANGES: tuple[tuple[float, float], ...] = (
     (-0.3, 0.3), (-0.3, 0.3), (0.0, 0.5),
-    (-math.pi / 2, math.pi / 2), (-math.pi / 2, math.pi / 2), (-math.pi, math.pi),
+    (-math.pi, math.pi), (-math.pi / 2, math.pi / 2), (-math.pi, math.pi),
 )
 #: Mount rotation, quaternion (w, x, y, z): hand +z -> world -z, hand +y -> world -y.
 HAND_MOUNT_QUAT: tuple[float, float, float, float] = (0.0, 1.0, 0.0, 0.0)

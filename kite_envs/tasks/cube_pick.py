@@ -68,4 +68,4 @@ class CubePick(Task):
         quat = data.xquat[self._body]
         yaw = float(np.arctan2(2 * (quat[0] * quat[3] + quat[1] * quat[2]), 1 - 2 * (quat[2] ** 2 + quat[3] ** 2)))
         return [GraspGoal(centre=data.xpos[self._body].copy(), half_extents=np.full(3, HALF), yaw=yaw,
-                          lift=LIFT + 0.03)]
+                          lift=LIFT + 0.05)]
