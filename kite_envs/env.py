@@ -19,7 +19,7 @@ Observation (``Dict``):
                        not see the robot ignore it).
 
 ``info`` every step: ``contact_points`` (K, 3) and ``contact_normals`` (K, 3) on the
-object surfaces (normals out of the object), ``contact_links`` (K,) robot link names,
+object surfaces (normals out of the object), ``contact_links`` (tuple of K robot link names),
 ``is_success``, the task's privileged state (``object_pos``, ``key_press``, ...), and
 ``unstable`` / ``failure`` (a reason string) when the episode ended that way.
 
@@ -307,7 +307,7 @@ class KiteEnv(gym.Env):
         info: dict[str, Any] = {
             "contact_points": contacts.points,
             "contact_normals": contacts.normals,
-            "contact_links": self._body_names[contacts.robot_bodies].astype(str),
+            "contact_links": tuple(str(n) for n in self._body_names[contacts.robot_bodies]),
             "is_success": bool(status.success),
             "time": float(self.data.time),
         }

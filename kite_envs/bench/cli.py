@@ -13,10 +13,11 @@ import platform
 import sys
 from typing import Any, Callable
 
-from kite_envs.bench import fk
+from kite_envs.bench import experts, fk
 
 SECTIONS: dict[str, tuple[Callable[[bool], Any], Callable[[Any], str]]] = {
     "fk": (fk.run, fk.format_table),
+    "experts": (experts.run, experts.format_table),
 }
 
 

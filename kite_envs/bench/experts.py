@@ -1,0 +1,58 @@
+"""Scripted-expert success per environment: episodes, successes, rate, steps, time.
+
+Episodes use the demonstration seeds ``0 .. episodes-1`` (the seeds ``kite-demos``
+records), so the table says how many recorded demonstrations succeed.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import gymnasium as gym
+from tqdm import tqdm
+
+import kite_envs
+from kite_envs import embodiments
+
+
+def evaluate(env_id: str, episodes: int, first_seed: int = 0, progress: bool = True) -> dict[str, Any]:
+    env = gym.make(env_id)
+    expert = kite_envs.make_expert(env)
+    successes, steps_total = 0, 0
+    start = time.perf_counter()
+    for seed in tqdm(range(first_seed, first_seed + episodes), desc=env_id, leave=False, disable=not progress):
+        obs, info = env.reset(seed=seed)
+        expert.reset()
+        done = False
+        while not done:
+            obs, _, terminated, truncated, info = env.step(expert.act(obs))
+            steps_total += 1
+            done = terminated or truncated
+        successes += bool(info["is_success"])
+    env.close()
+    return {"env_id": env_id, "episodes": episodes, "successes": successes, "success_rate": successes / episodes,
+            "mean_steps": steps_total / episodes, "seconds": time.perf_counter() - start}
+
+
+def run(quick: bool = False, episodes: int | None = None) -> list[dict[str, Any]]:
+    episodes = episodes or (10 if quick else 100)
+    ids = [f"KITE/{t}-{e}-v0" for t in kite_envs.TASKS for e in embodiments.names()]
+    return [evaluate(i, episodes) for i in ids]
+
+
+def format_table(rows: list[dict[str, Any]]) -> str:
+    tasks = list(kite_envs.TASKS)
+    names = embodiments.names()
+    by_id = {r["env_id"]: r for r in rows}
+    head = f"{'task':<15}" + "".join(f"{n:>14}" for n in names)
+    lines = [head, "-" * len(head)]
+    for t in tasks:
+        cells = []
+        for n in names:
+            r = by_id.get(f"KITE/{t}-{n}-v0")
+            cells.append(f"{r['successes']:>6}/{r['episodes']:<3} {100 * r['success_rate']:3.0f}%" if r else "-")
+        lines.append(f"{t:<15}" + "".join(f"{c:>14}" for c in cells))
+    total = sum(r["seconds"] for r in rows)
+    lines.append(f"(scripted expert, seeds 0..{rows[0]['episodes'] - 1} per cell; {total:.0f} s in all)")
+    return "\n".join(lines)

@@ -1,0 +1,13 @@
+"""Seed ranges of the benchmark, disjoint by construction.
+
+- Demonstrations and any training use seeds in ``[0, TRAIN_SEED_END)``.
+- Canonical evaluation uses ``EVAL_SEEDS`` (100 episodes per cell), far from them.
+- The scripted expert's private sandbox uses :data:`kite_envs.experts.PLANNING_SEED`.
+"""
+
+from __future__ import annotations
+
+TRAIN_SEED_END = 1_000_000
+EVAL_SEED_START = 10_000_000
+EVAL_EPISODES = 100
+EVAL_SEEDS = range(EVAL_SEED_START, EVAL_SEED_START + EVAL_EPISODES)

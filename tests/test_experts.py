@@ -1,0 +1,69 @@
+"""Scripted experts: success on every env (small sample), on an imported URDF hand, API errors.
+
+The 100-seed table for all 15 envs is a benchmark: ``kite-bench experts``.
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import kite_envs
+from kite_envs.embodiments.examples import three_finger_urdf
+
+TASKS = ("CubePick", "KeyboardPress", "BottlePump")
+ROBOTS = ("Gripper", "ShadowHand", "WujiHand", "AllegroHand", "Composite")
+
+
+def run_expert(env_id: str, seeds) -> list[bool]:
+    env = gym.make(env_id)
+    expert = kite_envs.make_expert(env)
+    results = []
+    for seed in seeds:
+        obs, info = env.reset(seed=seed)
+        expert.reset()
+        done = False
+        while not done:
+            action = expert.act(obs)
+            assert env.action_space.contains(action)
+            obs, _, terminated, truncated, info = env.step(action)
+            done = terminated or truncated
+        results.append(bool(info["is_success"]))
+    return results
+
+
+@pytest.mark.parametrize("task", TASKS)
+@pytest.mark.parametrize("robot", ROBOTS)
+def test_expert_succeeds(task, robot):
+    assert all(run_expert(f"KITE/{task}-{robot}-v0", seeds=(500, 501, 502)))
+
+
+@pytest.fixture(scope="module")
+def urdf_hand(tmp_path_factory):
+    return kite_envs.register_embodiment(three_finger_urdf(tmp_path_factory.mktemp("hand")), name="TestTriHand")
+
+
+@pytest.mark.parametrize("task", TASKS)
+def test_expert_drives_an_imported_urdf_hand(urdf_hand, task):
+    env_id = f"KITE/{task}-TestTriHand-v0"
+    assert env_id in kite_envs.env_ids()
+    assert all(run_expert(env_id, seeds=(0, 1, 2)))
+
+
+def test_act_before_reset_is_an_error():
+    expert = kite_envs.make_expert(gym.make("KITE/CubePick-Gripper-v0"))
+    with pytest.raises(RuntimeError, match="call expert.reset"):
+        expert.act(None)
+
+
+def test_expert_reads_the_episode_not_a_script():
+    """Different seeds put the key elsewhere: the expert's first press target moves with it."""
+    env = gym.make("KITE/KeyboardPress-Gripper-v0")
+    expert = kite_envs.make_expert(env)
+    finals = []
+    for seed in (0, 1):
+        env.reset(seed=seed)
+        expert.reset()
+        finals.append(expert._plan[-1][0][:2].copy())
+    assert np.linalg.norm(finals[0] - finals[1]) > 0.005
