@@ -53,7 +53,8 @@ _INTERPOLATION_CHUNKS = 5  # servo targets are ramped in this many pieces per st
 _SETTLE_STEPS = 50  # physics steps at reset so objects come to rest on the table
 HOME_CLEARANCE = 0.24  # m: lowest robot point above the table at the home pose
 HOME_XY = (-0.10, 0.0)  # m
-_BAD_WARNINGS = (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL)
+_BAD_WARNINGS = np.array([int(mujoco.mjtWarning.mjWARN_BADQACC), int(mujoco.mjtWarning.mjWARN_BADQPOS),
+                          int(mujoco.mjtWarning.mjWARN_BADQVEL)])
 
 
 def rate_limits(embodiment: Embodiment) -> np.ndarray:
@@ -146,6 +147,7 @@ class KiteEnv(gym.Env):
             "qpos": spaces.Box((lo - margin).astype(np.float32), (hi + margin).astype(np.float32), dtype=np.float32),
         })
         self._qpos_low, self._qpos_high = self.observation_space["qpos"].low, self.observation_space["qpos"].high
+        self._action_low, self._action_high = lo.astype(np.float64), hi.astype(np.float64)
         self.max_delta = rate_limits(self.embodiment)
         self.home = home_pose(self.embodiment)
         self._target = self.home.copy()
@@ -207,7 +209,7 @@ class KiteEnv(gym.Env):
     def step(self, action):
         action = self._check_action(action)
         previous = self._target
-        target = previous + np.clip(action - previous, -self.max_delta, self.max_delta)
+        target = previous + np.minimum(np.maximum(action - previous, -self.max_delta), self.max_delta)
         warnings_before = self._warning_count()
         per_chunk = SUBSTEPS // _INTERPOLATION_CHUNKS
         n = len(target)
@@ -238,8 +240,8 @@ class KiteEnv(gym.Env):
                 self.model.vis.global_.offheight = max(self.model.vis.global_.offheight, height)
                 self._renderer = mujoco.Renderer(self.model, height, width)
             camera = mujoco.MjvCamera()
-            camera.lookat[:] = [0.0, 0.0, 0.14]
-            camera.distance, camera.azimuth, camera.elevation = 1.05, 135.0, -22.0
+            camera.lookat[:] = [0.0, 0.0, 0.15]
+            camera.distance, camera.azimuth, camera.elevation = 0.72, 135.0, -20.0
             self._renderer.update_scene(self.data, camera)
             return self._renderer.render()
         if self.render_mode == "human":
@@ -267,13 +269,13 @@ class KiteEnv(gym.Env):
         if a.shape != self.action_space.shape:
             raise ValueError(f"action has shape {a.shape}; expected {self.action_space.shape} "
                              f"(joint targets in the order of embodiment.joint_names)")
-        if not np.all(np.isfinite(a)):
+        if not np.isfinite(a).all():
             bad = [self.embodiment.joint_names[i] for i in np.flatnonzero(~np.isfinite(a))]
             raise ValueError(f"action contains NaN or inf for joints {bad}; nothing was applied")
-        return np.clip(a, self.action_space.low, self.action_space.high)
+        return np.minimum(np.maximum(a, self._action_low), self._action_high)
 
     def _warning_count(self) -> int:
-        return int(sum(self.data.warning[w].number for w in _BAD_WARNINGS))
+        return int(self.data.warning.number[_BAD_WARNINGS].sum())
 
     def _save_good_state(self) -> None:
         size = mujoco.mj_stateSize(self.model, self._state_spec)
@@ -299,8 +301,9 @@ class KiteEnv(gym.Env):
 
     def _observation(self) -> dict[str, np.ndarray]:
         cloud = self.caster.point_cloud(self.data, self._cloud_rng)
-        qpos = np.clip(self.data.qpos[self._act_qadr], self._qpos_low, self._qpos_high).astype(np.float32)
-        return {"point_cloud": np.clip(cloud.points, -2.0, 2.0), "point_features": cloud.features, "qpos": qpos}
+        qpos = np.minimum(np.maximum(self.data.qpos[self._act_qadr], self._qpos_low), self._qpos_high)
+        points = np.minimum(np.maximum(cloud.points, np.float32(-2.0)), np.float32(2.0))
+        return {"point_cloud": points, "point_features": cloud.features, "qpos": qpos.astype(np.float32)}
 
     def _info(self, status) -> dict[str, Any]:
         contacts = self._last_contacts

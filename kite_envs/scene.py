@@ -22,6 +22,7 @@ CONTROL_DT = 0.05  # s, one env step (20 Hz)
 TABLE_HALF = (0.35, 0.35, 0.02)  # m; the top surface is the plane z = 0
 ROBOT_PREFIX = "robot/"
 OBJECT_CONTYPE, OBJECT_CONAFFINITY = 1, 1
+SCENE_GROUP = 2  # geom group of table and floor (drawn, but never cast against: see sensing)
 
 
 @dataclass(frozen=True)
@@ -83,10 +84,10 @@ def new_scene_spec(name: str) -> mujoco.MjSpec:
                      width=64, height=64)
     world = spec.worldbody
     world.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[2, 2, 0.05], pos=[0, 0, -0.75],
-                   rgba=[0.55, 0.55, 0.58, 1])
+                   rgba=[0.55, 0.55, 0.58, 1], group=SCENE_GROUP)
     world.add_geom(name="table", type=mujoco.mjtGeom.mjGEOM_BOX, size=list(TABLE_HALF),
                    pos=[0, 0, -TABLE_HALF[2]], rgba=[0.72, 0.62, 0.5, 1], friction=[0.8, 0.005, 0.0001],
-                   contype=OBJECT_CONTYPE, conaffinity=OBJECT_CONAFFINITY)
+                   contype=OBJECT_CONTYPE, conaffinity=OBJECT_CONAFFINITY, group=SCENE_GROUP)
     world.add_light(name="key_light", pos=[0.3, -0.5, 1.5], dir=[-0.2, 0.33, -1], diffuse=[0.7, 0.7, 0.7],
                     castshadow=True)
     world.add_light(name="fill_light", pos=[-0.6, 0.4, 1.2], dir=[0.5, -0.33, -1], diffuse=[0.35, 0.35, 0.35],

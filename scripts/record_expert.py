@@ -23,7 +23,7 @@ import kite_envs  # noqa: E402
 
 
 def record(task: str, embodiment: str, seed: int, out: Path, strip_frames: int = 6,
-           size: tuple[int, int] = (360, 480)) -> tuple[Path, Path, bool]:
+           size: tuple[int, int] = (240, 320)) -> tuple[Path, Path, bool]:
     env = gym.make(f"KITE/{task}-{embodiment}-v0", render_mode="rgb_array", render_height=size[0],
                    render_width=size[1])
     expert = kite_envs.make_expert(env)

@@ -13,9 +13,10 @@ import platform
 import sys
 from typing import Any, Callable
 
-from kite_envs.bench import experts, fk
+from kite_envs.bench import envs, experts, fk
 
 SECTIONS: dict[str, tuple[Callable[[bool], Any], Callable[[Any], str]]] = {
+    "envs": (envs.run, envs.format_table),
     "fk": (fk.run, fk.format_table),
     "experts": (experts.run, experts.format_table),
 }

@@ -1,0 +1,97 @@
+"""Environment step throughput against the raw-physics ceiling of the same scene.
+
+For each env id, scripted-expert episodes are run (so the physics has real contacts);
+only ``env.step`` is timed (full step: rate limit, 25 physics steps, point cloud,
+contacts, task evaluation, observation). The servo targets of every step are recorded
+and replayed on the same compiled model with bare ``mj_step(model, data, nstep=25)``:
+that is the raw-physics ceiling, in control steps per second. Component costs are
+measured on the recorded states: point cloud (ray casting + resampling), contact
+extraction, ``mj_fwdPosition``; the rest of a step is Python overhead.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+
+import kite_envs
+from kite_envs import embodiments
+from kite_envs.env import SUBSTEPS
+
+
+def measure(env_id: str, episodes: int = 2, seed: int = 0, **env_kwargs: Any) -> dict[str, Any]:
+    env = gym.make(env_id, **env_kwargs)
+    u = env.unwrapped
+    expert = kite_envs.make_expert(env)
+    step_time, steps = 0.0, 0
+    starts, ctrls = [], []
+    state_spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    state = np.empty(mujoco.mj_stateSize(u.model, state_spec))
+    for episode in range(episodes):
+        obs, _ = env.reset(seed=seed + episode)
+        expert.reset()
+        done = False
+        while not done:
+            action = expert.act(obs)
+            mujoco.mj_getState(u.model, u.data, state, state_spec)
+            starts.append(state.copy())
+            tic = time.perf_counter()
+            obs, _, terminated, truncated, _ = env.step(action)
+            step_time += time.perf_counter() - tic
+            ctrls.append(u.data.ctrl.copy())
+            steps += 1
+            done = terminated or truncated
+    model, data = u.model, mujoco.MjData(u.model)
+
+    def timed(fn) -> float:
+        total = 0.0
+        for start, ctrl in zip(starts, ctrls):
+            mujoco.mj_setState(model, data, start, state_spec)
+            data.ctrl[:] = ctrl
+            tic = time.perf_counter()
+            fn()
+            total += time.perf_counter() - tic
+        return total
+
+    physics = timed(lambda: mujoco.mj_step(model, data, nstep=SUBSTEPS))
+    fwd = timed(lambda: mujoco.mj_fwdPosition(model, data))
+    rng = np.random.default_rng(0)
+    mujoco.mj_fwdPosition(model, data)
+    cloud = timed(lambda: (mujoco.mj_fwdPosition(model, data), u.caster.point_cloud(data, rng))) - fwd
+    contacts = timed(lambda: (mujoco.mj_fwdPosition(model, data), u.contacts.extract(data))) - fwd
+    env.close()
+    per = lambda total: 1e3 * total / steps  # noqa: E731  (ms per step)
+    other = step_time - physics - fwd - cloud - contacts
+    return {
+        "env_id": env_id, "steps": steps,
+        "env_steps_per_s": steps / step_time,
+        "raw_physics_steps_per_s": steps / physics,
+        "ratio": physics / step_time,
+        "ms_per_step": {"total": per(step_time), "physics": per(physics), "fwd_position": per(fwd),
+                        "point_cloud": per(cloud), "contacts": per(contacts), "python_other": per(other)},
+        "rays_per_step": int(sum(c.width * c.height for c in u.cameras)),
+        "num_points": u.caster.num_points,
+    }
+
+
+def run(quick: bool = False) -> list[dict[str, Any]]:
+    ids = [f"KITE/{t}-{e}-v0" for t in kite_envs.TASKS for e in embodiments.names()]
+    return [measure(i, episodes=1 if quick else 3) for i in ids]
+
+
+def format_table(rows: list[dict[str, Any]]) -> str:
+    head = (f"{'env id':<34}{'env st/s':>9}{'raw st/s':>9}{'ratio':>7} | ms/step: {'phys':>6}{'fwd':>6}"
+            f"{'cloud':>7}{'cont':>6}{'other':>7}")
+    lines = [head, "-" * len(head)]
+    for r in rows:
+        ms = r["ms_per_step"]
+        lines.append(f"{r['env_id']:<34}{r['env_steps_per_s']:>9.0f}{r['raw_physics_steps_per_s']:>9.0f}"
+                     f"{r['ratio']:>7.2f} |          {ms['physics']:>6.2f}{ms['fwd_position']:>6.2f}"
+                     f"{ms['point_cloud']:>7.2f}{ms['contacts']:>6.2f}{ms['python_other']:>7.2f}")
+    lines.append(f"(expert episodes; {SUBSTEPS} physics steps per env step; point clouds on: "
+                 f"{rows[0]['rays_per_step']} rays -> {rows[0]['num_points']} points; ratio = env / raw physics)")
+    return "\n".join(lines)
