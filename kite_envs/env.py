@@ -94,6 +94,11 @@ class KiteEnv(gym.Env):
         depth_noise: std of Gaussian depth noise per ray, m.
         reward_type: ``"sparse"`` or ``"dense"``.
         terminate_on_success: end the episode on success.
+        substeps: physics steps per env step (default 25 = 20 Hz control). The benchmark's
+            protocol uses the default; other values exist for like-for-like speed comparisons.
+        max_contacts: ``None`` (default): ``info`` contact arrays have one row per contact;
+            an int K: padded/truncated to K rows (zeros, links ``""``) with
+            ``info["contact_count"]``, so Gymnasium vector envs can stack them.
         render_mode: ``None``, ``"rgb_array"`` or ``"human"``.
         render_width, render_height: pixels of ``rgb_array`` frames.
     """
@@ -102,13 +107,21 @@ class KiteEnv(gym.Env):
 
     def __init__(self, task: str | Task = "CubePick", embodiment: str | Path | Embodiment = "Gripper", *,
                  embodiment_name: str | None = None, num_points: int = 512, num_cameras: int = 3,
-                 camera_resolution: int = 40, depth_noise: float = 0.0, reward_type: str = "sparse",
-                 terminate_on_success: bool = True, render_mode: str | None = None, render_width: int = 480,
-                 render_height: int = 360) -> None:
+                 camera_resolution: int = 48, depth_noise: float = 0.0, reward_type: str = "sparse",
+                 terminate_on_success: bool = True, max_contacts: int | None = None, substeps: int = SUBSTEPS,
+                 render_mode: str | None = None, render_width: int = 480, render_height: int = 360) -> None:
         if reward_type not in ("sparse", "dense"):
             raise ValueError(f"reward_type must be 'sparse' or 'dense', got {reward_type!r}")
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise ValueError(f"render_mode must be None, 'rgb_array' or 'human', got {render_mode!r}")
+        if max_contacts is not None and (not isinstance(max_contacts, int) or max_contacts < 1):
+            raise ValueError(f"max_contacts must be None or a positive int, got {max_contacts!r}")
+        self.max_contacts = max_contacts
+        if not isinstance(substeps, int) or substeps < 1:
+            raise ValueError(f"substeps must be a positive int, got {substeps!r}")
+        pieces = min(_INTERPOLATION_CHUNKS, substeps)
+        self._chunks = [substeps // pieces + (1 if i < substeps % pieces else 0) for i in range(pieces)]
+        self.substeps = substeps
         if not isinstance(camera_resolution, int) or camera_resolution < 4:
             raise ValueError(f"camera_resolution must be an int >= 4, got {camera_resolution!r}")
         self.task: Task = make_task(task) if isinstance(task, str) else task
@@ -211,11 +224,11 @@ class KiteEnv(gym.Env):
         previous = self._target
         target = previous + np.minimum(np.maximum(action - previous, -self.max_delta), self.max_delta)
         warnings_before = self._warning_count()
-        per_chunk = SUBSTEPS // _INTERPOLATION_CHUNKS
         n = len(target)
-        for k in range(1, _INTERPOLATION_CHUNKS + 1):
-            self.data.ctrl[:n] = previous + (target - previous) * (k / _INTERPOLATION_CHUNKS)
-            mujoco.mj_step(self.model, self.data, nstep=per_chunk)
+        chunks = self._chunks
+        for k, nstep in enumerate(chunks, start=1):
+            self.data.ctrl[:n] = previous + (target - previous) * (k / len(chunks))
+            mujoco.mj_step(self.model, self.data, nstep=nstep)
         self._target = target
         self._steps += 1
         unstable = self._check_stability(warnings_before)
@@ -307,13 +320,23 @@ class KiteEnv(gym.Env):
 
     def _info(self, status) -> dict[str, Any]:
         contacts = self._last_contacts
-        info: dict[str, Any] = {
-            "contact_points": contacts.points,
-            "contact_normals": contacts.normals,
-            "contact_links": tuple(str(n) for n in self._body_names[contacts.robot_bodies]),
+        points, normals = contacts.points, contacts.normals
+        links = tuple(str(n) for n in self._body_names[contacts.robot_bodies])
+        info: dict[str, Any] = {}
+        if self.max_contacts is not None:
+            k = min(len(points), self.max_contacts)
+            padded = np.zeros((2, self.max_contacts, 3))
+            padded[0, :k], padded[1, :k] = points[:k], normals[:k]
+            points, normals = padded[0], padded[1]
+            links = links[:k] + ("",) * (self.max_contacts - k)
+            info["contact_count"] = k
+        info.update({
+            "contact_points": points,
+            "contact_normals": normals,
+            "contact_links": links,
             "is_success": bool(status.success),
             "time": float(self.data.time),
-        }
+        })
         info.update(status.state)
         return info
 

@@ -36,7 +36,7 @@ class DepthCamera:
 
     position: tuple[float, float, float]
     target: tuple[float, float, float]
-    fovy: float = 50.0
+    fovy: float = 30.0
     width: int = 40
     height: int = 40
 
@@ -56,7 +56,7 @@ class DepthCamera:
         return (dirs / np.linalg.norm(dirs, axis=-1, keepdims=True)).reshape(-1, 3)
 
 
-def default_cameras(count: int = 3, resolution: int = 40) -> tuple[DepthCamera, ...]:
+def default_cameras(count: int = 3, resolution: int = 48) -> tuple[DepthCamera, ...]:
     """``count`` (1-4) cameras on a 0.6 m circle, 0.45 m up, looking at the table centre."""
     if not 1 <= count <= 4:
         raise ValueError(f"camera count must be 1 to 4, got {count}")

@@ -13,11 +13,15 @@ import platform
 import sys
 from typing import Any, Callable
 
-from kite_envs.bench import envs, experts, fk
+from kite_envs.bench import cloud, envs, experts, fk, peer, scaling, vector
 
 SECTIONS: dict[str, tuple[Callable[[bool], Any], Callable[[Any], str]]] = {
     "envs": (envs.run, envs.format_table),
+    "cloud": (cloud.run, cloud.format_table),
     "fk": (fk.run, fk.format_table),
+    "vector": (vector.run, vector.format_table),
+    "scaling": (scaling.run, scaling.format_table),
+    "peer": (peer.run, peer.format_table),
     "experts": (experts.run, experts.format_table),
 }
 

@@ -24,6 +24,7 @@ from kite_envs.env import SUBSTEPS
 
 
 def measure(env_id: str, episodes: int = 2, seed: int = 0, **env_kwargs: Any) -> dict[str, Any]:
+    """Figures for one env id (``env_kwargs`` go to ``gym.make``)."""
     env = gym.make(env_id, **env_kwargs)
     u = env.unwrapped
     expert = kite_envs.make_expert(env)
@@ -78,12 +79,14 @@ def measure(env_id: str, episodes: int = 2, seed: int = 0, **env_kwargs: Any) ->
     }
 
 
-def run(quick: bool = False) -> list[dict[str, Any]]:
+def run(quick: bool = False) -> dict[str, dict[str, Any]]:
+    """``{env_id: figures}`` for the 15 built-in envs."""
     ids = [f"KITE/{t}-{e}-v0" for t in kite_envs.TASKS for e in embodiments.names()]
-    return [measure(i, episodes=1 if quick else 3) for i in ids]
+    return {i: measure(i, episodes=1 if quick else 3) for i in ids}
 
 
-def format_table(rows: list[dict[str, Any]]) -> str:
+def format_table(results: dict[str, dict[str, Any]]) -> str:
+    rows = list(results.values())
     head = (f"{'env id':<34}{'env st/s':>9}{'raw st/s':>9}{'ratio':>7} | ms/step: {'phys':>6}{'fwd':>6}"
             f"{'cloud':>7}{'cont':>6}{'other':>7}")
     lines = [head, "-" * len(head)]

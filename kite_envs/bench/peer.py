@@ -1,0 +1,140 @@
+"""Against a peer: Gymnasium-Robotics ``HandManipulateBlock-v1`` (the Shadow hand and a block).
+
+The peer's environment code needs an older MuJoCo and NumPy (about 3.2.7 and < 2.3), so it
+runs in its own virtual environment, made on first use under ``$KITE_PEER_VENV`` (default
+``~/.cache/kite-suite/peer-venv``) with pip; if that fails the section reports why and
+is skipped. Both sides are measured the same way: random actions from a fixed generator,
+env steps per second, and the raw-physics ceiling of the same compiled model (the
+recorded controls replayed with bare ``mj_step`` x substeps). Ours is
+``KITE/CubePick-ShadowHand-v0`` - the same hand model - at the peer's timestep (2 ms) and
+substeps (20), point clouds on.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+
+PEER_REQUIREMENTS = ["mujoco==3.2.7", "numpy<2.3", "gymnasium-robotics>=1.3,<1.5"]
+PEER_ENV = "HandManipulateBlock-v1"
+OURS = "KITE/CubePick-ShadowHand-v0"
+
+_CHILD = r"""
+import json, sys, time, warnings
+warnings.filterwarnings("ignore")
+import numpy as np, mujoco, gymnasium as gym, gymnasium_robotics
+gym.register_envs(gymnasium_robotics)
+steps = int(sys.argv[1])
+env = gym.make("HandManipulateBlock-v1")
+env.reset(seed=0)
+env.action_space.seed(0)
+u = env.unwrapped
+model, data = u.model, u.data
+states, ctrls, elapsed = [], [], 0.0
+spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+buf = np.empty(mujoco.mj_stateSize(model, spec))
+for _ in range(steps):
+    action = env.action_space.sample()
+    mujoco.mj_getState(model, data, buf, spec); states.append(buf.copy())
+    tic = time.perf_counter()
+    _, _, terminated, truncated, _ = env.step(action)
+    elapsed += time.perf_counter() - tic
+    ctrls.append(data.ctrl.copy())
+    if terminated or truncated:
+        env.reset()
+replay = mujoco.MjData(model)
+raw = 0.0
+for state, ctrl in zip(states, ctrls):
+    mujoco.mj_setState(model, replay, state, spec); replay.ctrl[:] = ctrl
+    tic = time.perf_counter(); mujoco.mj_step(model, replay, nstep=u.n_substeps); raw += time.perf_counter() - tic
+print(json.dumps({"env_steps_per_s": steps / elapsed, "raw_physics_steps_per_s": steps / raw,
+                  "timestep": model.opt.timestep, "substeps": u.n_substeps, "mujoco": mujoco.__version__,
+                  "numpy": np.__version__}))
+"""
+
+
+def peer_venv() -> Path:
+    return Path(os.environ.get("KITE_PEER_VENV", Path.home() / ".cache" / "kite-suite" / "peer-venv"))
+
+
+def _ensure_venv() -> Path:
+    venv = peer_venv()
+    python = venv / "bin" / "python"
+    if not python.exists():
+        subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True, timeout=300)
+        subprocess.run([str(python), "-m", "pip", "install", "-q", *PEER_REQUIREMENTS], check=True, timeout=900,
+                       stdout=subprocess.DEVNULL)
+    return python
+
+
+def ours(steps: int, substeps: int = 20) -> dict[str, Any]:
+    env = gym.make(OURS, substeps=substeps)
+    u = env.unwrapped
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    low, high = env.action_space.low, env.action_space.high
+    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    buf = np.empty(mujoco.mj_stateSize(u.model, spec))
+    states, ctrls, elapsed = [], [], 0.0
+    for _ in range(steps):
+        action = rng.uniform(low, high).astype(np.float32)
+        mujoco.mj_getState(u.model, u.data, buf, spec)
+        states.append(buf.copy())
+        tic = time.perf_counter()
+        _, _, terminated, truncated, _ = env.step(action)
+        elapsed += time.perf_counter() - tic
+        ctrls.append(u.data.ctrl.copy())
+        if terminated or truncated:
+            env.reset()
+    replay = mujoco.MjData(u.model)
+    raw = 0.0
+    for state, ctrl in zip(states, ctrls):
+        mujoco.mj_setState(u.model, replay, state, spec)
+        replay.ctrl[:] = ctrl
+        tic = time.perf_counter()
+        mujoco.mj_step(u.model, replay, nstep=substeps)
+        raw += time.perf_counter() - tic
+    env.close()
+    return {"env_steps_per_s": steps / elapsed, "raw_physics_steps_per_s": steps / raw,
+            "timestep": u.model.opt.timestep, "substeps": substeps, "mujoco": mujoco.__version__,
+            "numpy": np.__version__}
+
+
+def run(quick: bool = False) -> dict[str, Any]:
+    steps = 200 if quick else 1000
+    result: dict[str, Any] = {"ours": OURS, "peer": PEER_ENV}
+    try:
+        python = _ensure_venv()
+        out = subprocess.run([str(python), "-c", _CHILD, str(steps)], check=True, capture_output=True, text=True,
+                             timeout=900)
+        result["peer_figures"] = json.loads(out.stdout.strip().splitlines()[-1])
+    except (subprocess.SubprocessError, OSError, ValueError, IndexError) as err:
+        detail = getattr(err, "stderr", "") or ""
+        result["skipped"] = f"peer environment unavailable ({type(err).__name__}: {err} {detail[-300:]})".strip()
+        return result
+    result["our_figures"] = ours(steps, substeps=int(result["peer_figures"]["substeps"]))
+    result["env_speed_ratio"] = result["our_figures"]["env_steps_per_s"] / result["peer_figures"]["env_steps_per_s"]
+    return result
+
+
+def format_table(r: dict[str, Any]) -> str:
+    if "skipped" in r:
+        return f"skipped: {r['skipped']}"
+    lines = [f"{'':<32}{'env st/s':>10}{'raw st/s':>10}{'env/raw':>9}  versions"]
+    for label, key in ((r["peer"], "peer_figures"), (r["ours"] + " (point clouds on)", "our_figures")):
+        f = r[key]
+        lines.append(f"{label:<32}{f['env_steps_per_s']:>10.0f}{f['raw_physics_steps_per_s']:>10.0f}"
+                     f"{f['env_steps_per_s'] / f['raw_physics_steps_per_s']:>9.2f}  mujoco {f['mujoco']}, "
+                     f"numpy {f['numpy']}")
+    lines.append(f"ours / peer env steps/s: {r['env_speed_ratio']:.2f}x (timestep "
+                 f"{r['our_figures']['timestep']} s, {r['our_figures']['substeps']} substeps, random actions)")
+    return "\n".join(lines)
