@@ -5,20 +5,22 @@ The expert knows nothing robot-specific beyond the ``Embodiment`` description
 URDF/MJCF. Tasks describe *what* to touch with contact goals (:class:`GraspGoal`,
 :class:`PressGoal`); the expert turns a goal into joint-target waypoints:
 
-1. **Hand postures from the template** (once per embodiment, by coordinate search over
-   the hand joints with batched FK):
-   - *closed*: the distal links' template points drawn towards the palm (a power-grasp synergy);
-   - *open*: the rest pose (straight fingers, open jaws);
-   - *press*: one template point sticks out below every point that is not right next
-     to it, so it can press a small part without touching its neighbours.
-2. **Wrist orientation from the template**: for grasps the hand's approach axis (palm
-   points -> closed grasp centre) is turned to world -z and its yaw chosen so that the
-   closed fingertips face the object's sides; presses keep the fingers pointing down,
-   yawed with the part's layout.
-3. **Wrist position**: exact, since template points move rigidly with the wrist's
-   translation: ``wrist = goal point - (point at zero translation)``.
-4. **Waypoints** (approach, descend, close/press, lift/hold) are played back in time;
-   the environment's rate limit turns them into smooth motions.
+- **Press** (:func:`press_plan`): a hand posture from coordinate search over the hand
+  joints with batched FK, in which one pressing face sticks out below every template
+  point that is not right next to it; the wrist translation that puts that face on the
+  goal is exact (template points move rigidly with the wrist's slides); the face then
+  pushes 2 mm per step to beyond the part's travel.
+- **Grasp** (:func:`pinch_candidates`, :func:`grasp_plan`): for every pair of distal
+  links, damped-least-squares IK over all joints (Jacobian by finite differences of
+  batched FK) puts the two links' pads - their template points facing the box - on
+  opposite faces of a box at a canonical pose, with no other template point inside the
+  box or under the table; pre-grasp (2 cm open) and squeeze (2 cm inside) poses keep the
+  wrist. The best candidates are tried once in a private sandbox copy of the task
+  (:func:`verified_grasp`) and the first that succeeds is kept. Per episode the grasp is
+  turned and moved to the box's pose (a quarter-turn-symmetric box: the turn needing the
+  least wrist rotation), then: above, pre-grasp, touch, squeeze, lift.
+- Waypoints are held for as many steps as the env's rate limit needs to reach them, plus
+  a settle time (:func:`_timed`).
 
 Units: metres, radians, world frame.
 """
@@ -38,7 +40,6 @@ from kite_envs.kinematics import quat_to_mat
 from kite_envs.tasks.base import GraspGoal, PressGoal
 
 _WRIST = slice(0, 6)
-TABLE_MARGIN = 0.004  # m: lowest robot point kept above the table while approaching
 SQUEEZE = 0.02  # m: grasp targets this far inside the object's faces, so the servos grip
 
 
@@ -164,10 +165,6 @@ def hand_postures(embodiment: Embodiment, press_radius: float = 0.016) -> HandPo
     rest[_WRIST] = 0.0
     clusters = _clusters(embodiment)
 
-    def spread(points: np.ndarray) -> np.ndarray:
-        means = _cluster_means(points, clusters)
-        return ((means - means.mean(axis=1, keepdims=True)) ** 2).sum(axis=(1, 2))
-
     palm_idx = _palm_points(embodiment)
 
     def curl(points: np.ndarray) -> np.ndarray:  # fingertips drawn to the palm: a power grasp
@@ -212,22 +209,6 @@ def _place(embodiment: Embodiment, q: np.ndarray, point: int | np.ndarray, targe
     points = embodiment.fk(q[None])[0][0]
     current = points[point] if np.ndim(point) == 0 else points[point].mean(axis=0)
     q[:3] = np.asarray(target) - current
-    return q
-
-
-def _clear_of(embodiment: Embodiment, q: np.ndarray, box_centre: np.ndarray | None = None,
-              box_half: np.ndarray | None = None, box_yaw: float = 0.0, margin: float = TABLE_MARGIN) -> np.ndarray:
-    """q raised until every template point is ``margin`` above the table and, if a box
-    is given, outside it by ``margin`` (the box's top face counts)."""
-    q = q.copy()
-    points = embodiment.fk(q[None])[0][0]
-    lift = max(0.0, margin - points[:, 2].min())
-    if box_centre is not None:
-        local = (points - box_centre) @ _rot_z(box_yaw)
-        inside = np.all(np.abs(local[:, :2]) < box_half[:2] + margin, axis=1)
-        if inside.any():
-            lift = max(lift, box_half[2] + margin - local[inside, 2].min())
-    q[2] += lift
     return q
 
 

@@ -282,3 +282,25 @@ def test_rgb_rendering():
     assert frame.shape == (120, 160, 3) and frame.dtype == np.uint8
     assert frame.std() > 10  # a real picture, not a blank buffer
     env.close()
+
+
+def test_async_vector_env_runs_with_fixed_size_contacts():
+    make_fn = lambda: gym.make("KITE/KeyboardPress-Gripper-v0", num_points=32, max_contacts=8)  # noqa: E731
+    envs = gym.vector.AsyncVectorEnv([make_fn] * 2)
+    obs, _ = envs.reset(seed=[3, 4])
+    single = make_fn()
+    single_obs, _ = single.reset(seed=4)
+    np.testing.assert_array_equal(obs["point_cloud"][1], single_obs["point_cloud"])  # seeds reach the workers
+    actions = np.stack([envs.single_action_space.low] * 2)
+    obs, rewards, terminated, truncated, info = envs.step(actions)
+    assert info["contact_points"].shape == (2, 8, 3) and obs["qpos"].shape == (2, 7)
+    envs.close()
+
+
+def test_variable_contact_arrays_need_max_contacts_for_vector_envs():
+    env = make("KITE/CubePick-Gripper-v0", max_contacts=4)
+    _, info = env.reset(seed=0)
+    assert info["contact_points"].shape == (4, 3) and info["contact_count"] == 0
+    assert info["contact_links"] == ("",) * 4
+    with pytest.raises(ValueError, match="max_contacts must be None or a positive int"):
+        make("KITE/CubePick-Gripper-v0", max_contacts=0)

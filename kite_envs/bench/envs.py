@@ -23,47 +23,60 @@ from kite_envs import embodiments
 from kite_envs.env import SUBSTEPS
 
 
+class StepRecorder:
+    """Times ``env.step`` calls and keeps, per step, the physics state before it and the
+    servo targets after it, so the same physics can be replayed bare on the same model."""
+
+    SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
+
+    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
+        self.model, self.data = model, data
+        self.step_seconds = 0.0
+        self.starts: list[np.ndarray] = []
+        self.ctrls: list[np.ndarray] = []
+        self._buffer = np.empty(mujoco.mj_stateSize(model, self.SPEC))
+
+    def step(self, env: gym.Env, action: Any) -> tuple:
+        mujoco.mj_getState(self.model, self.data, self._buffer, self.SPEC)
+        self.starts.append(self._buffer.copy())
+        tic = time.perf_counter()
+        result = env.step(action)
+        self.step_seconds += time.perf_counter() - tic
+        self.ctrls.append(self.data.ctrl.copy())
+        return result
+
+    def replay(self, fn: Any) -> float:
+        """Seconds ``fn(model, data)`` takes summed over the recorded steps (state restored each time)."""
+        data = mujoco.MjData(self.model)
+        total = 0.0
+        for start, ctrl in zip(self.starts, self.ctrls):
+            mujoco.mj_setState(self.model, data, start, self.SPEC)
+            data.ctrl[:] = ctrl
+            tic = time.perf_counter()
+            fn(self.model, data)
+            total += time.perf_counter() - tic
+        return total
+
+
 def measure(env_id: str, episodes: int = 2, seed: int = 0, **env_kwargs: Any) -> dict[str, Any]:
     """Figures for one env id (``env_kwargs`` go to ``gym.make``)."""
     env = gym.make(env_id, **env_kwargs)
     u = env.unwrapped
     expert = kite_envs.make_expert(env)
-    step_time, steps = 0.0, 0
-    starts, ctrls = [], []
-    state_spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
-    state = np.empty(mujoco.mj_stateSize(u.model, state_spec))
+    recorder = StepRecorder(u.model, u.data)
     for episode in range(episodes):
         obs, _ = env.reset(seed=seed + episode)
         expert.reset()
         done = False
         while not done:
-            action = expert.act(obs)
-            mujoco.mj_getState(u.model, u.data, state, state_spec)
-            starts.append(state.copy())
-            tic = time.perf_counter()
-            obs, _, terminated, truncated, _ = env.step(action)
-            step_time += time.perf_counter() - tic
-            ctrls.append(u.data.ctrl.copy())
-            steps += 1
+            obs, _, terminated, truncated, _ = recorder.step(env, expert.act(obs))
             done = terminated or truncated
-    model, data = u.model, mujoco.MjData(u.model)
-
-    def timed(fn) -> float:
-        total = 0.0
-        for start, ctrl in zip(starts, ctrls):
-            mujoco.mj_setState(model, data, start, state_spec)
-            data.ctrl[:] = ctrl
-            tic = time.perf_counter()
-            fn()
-            total += time.perf_counter() - tic
-        return total
-
-    physics = timed(lambda: mujoco.mj_step(model, data, nstep=SUBSTEPS))
-    fwd = timed(lambda: mujoco.mj_fwdPosition(model, data))
+    steps, step_time = len(recorder.starts), recorder.step_seconds
+    physics = recorder.replay(lambda m, d: mujoco.mj_step(m, d, nstep=u.substeps))
+    fwd = recorder.replay(mujoco.mj_fwdPosition)
     rng = np.random.default_rng(0)
-    mujoco.mj_fwdPosition(model, data)
-    cloud = timed(lambda: (mujoco.mj_fwdPosition(model, data), u.caster.point_cloud(data, rng))) - fwd
-    contacts = timed(lambda: (mujoco.mj_fwdPosition(model, data), u.contacts.extract(data))) - fwd
+    cloud = recorder.replay(lambda m, d: (mujoco.mj_fwdPosition(m, d), u.caster.point_cloud(d, rng))) - fwd
+    contacts = recorder.replay(lambda m, d: (mujoco.mj_fwdPosition(m, d), u.contacts.extract(d))) - fwd
     env.close()
     per = lambda total: 1e3 * total / steps  # noqa: E731  (ms per step)
     other = step_time - physics - fwd - cloud - contacts

@@ -16,13 +16,14 @@ import json
 import os
 import subprocess
 import sys
-import time
 from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
 import mujoco
 import numpy as np
+
+from kite_envs.bench.envs import StepRecorder
 
 PEER_REQUIREMENTS = ["mujoco==3.2.7", "numpy<2.3", "gymnasium-robotics>=1.3,<1.5"]
 PEER_ENV = "HandManipulateBlock-v1"
@@ -82,46 +83,42 @@ def ours(steps: int, substeps: int = 20) -> dict[str, Any]:
     env.reset(seed=0)
     rng = np.random.default_rng(0)
     low, high = env.action_space.low, env.action_space.high
-    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
-    buf = np.empty(mujoco.mj_stateSize(u.model, spec))
-    states, ctrls, elapsed = [], [], 0.0
+    recorder = StepRecorder(u.model, u.data)
     for _ in range(steps):
-        action = rng.uniform(low, high).astype(np.float32)
-        mujoco.mj_getState(u.model, u.data, buf, spec)
-        states.append(buf.copy())
-        tic = time.perf_counter()
-        _, _, terminated, truncated, _ = env.step(action)
-        elapsed += time.perf_counter() - tic
-        ctrls.append(u.data.ctrl.copy())
+        _, _, terminated, truncated, _ = recorder.step(env, rng.uniform(low, high).astype(np.float32))
         if terminated or truncated:
             env.reset()
-    replay = mujoco.MjData(u.model)
-    raw = 0.0
-    for state, ctrl in zip(states, ctrls):
-        mujoco.mj_setState(u.model, replay, state, spec)
-        replay.ctrl[:] = ctrl
-        tic = time.perf_counter()
-        mujoco.mj_step(u.model, replay, nstep=substeps)
-        raw += time.perf_counter() - tic
+    raw = recorder.replay(lambda m, d: mujoco.mj_step(m, d, nstep=substeps))
     env.close()
-    return {"env_steps_per_s": steps / elapsed, "raw_physics_steps_per_s": steps / raw,
+    return {"env_steps_per_s": steps / recorder.step_seconds, "raw_physics_steps_per_s": steps / raw,
             "timestep": u.model.opt.timestep, "substeps": substeps, "mujoco": mujoco.__version__,
             "numpy": np.__version__}
 
 
-def run(quick: bool = False) -> dict[str, Any]:
-    steps = 200 if quick else 1000
-    result: dict[str, Any] = {"ours": OURS, "peer": PEER_ENV}
-    try:
-        python = _ensure_venv()
-        out = subprocess.run([str(python), "-c", _CHILD, str(steps)], check=True, capture_output=True, text=True,
-                             timeout=900)
-        result["peer_figures"] = json.loads(out.stdout.strip().splitlines()[-1])
-    except (subprocess.SubprocessError, OSError, ValueError, IndexError) as err:
-        detail = getattr(err, "stderr", "") or ""
-        result["skipped"] = f"peer environment unavailable ({type(err).__name__}: {err} {detail[-300:]})".strip()
-        return result
-    result["our_figures"] = ours(steps, substeps=int(result["peer_figures"]["substeps"]))
+def _median(runs: list[dict[str, Any]]) -> dict[str, Any]:
+    out = dict(runs[0])
+    for key in ("env_steps_per_s", "raw_physics_steps_per_s"):
+        out[key] = float(np.median([r[key] for r in runs]))
+    return out
+
+
+def run(quick: bool = False, rounds: int = 3) -> dict[str, Any]:
+    """Medians over ``rounds`` interleaved rounds of peer and ours (this machine's speed drifts)."""
+    steps = 200 if quick else 600
+    result: dict[str, Any] = {"ours": OURS, "peer": PEER_ENV, "rounds": rounds}
+    peer_runs, our_runs = [], []
+    for _ in range(rounds):
+        try:
+            python = _ensure_venv()
+            out = subprocess.run([str(python), "-c", _CHILD, str(steps)], check=True, capture_output=True,
+                                 text=True, timeout=900)
+            peer_runs.append(json.loads(out.stdout.strip().splitlines()[-1]))
+        except (subprocess.SubprocessError, OSError, ValueError, IndexError) as err:
+            detail = getattr(err, "stderr", "") or ""
+            result["skipped"] = f"peer environment unavailable ({type(err).__name__}: {err} {detail[-300:]})".strip()
+            return result
+        our_runs.append(ours(steps, substeps=int(peer_runs[-1]["substeps"])))
+    result["peer_figures"], result["our_figures"] = _median(peer_runs), _median(our_runs)
     result["env_speed_ratio"] = result["our_figures"]["env_steps_per_s"] / result["peer_figures"]["env_steps_per_s"]
     return result
 
@@ -136,5 +133,6 @@ def format_table(r: dict[str, Any]) -> str:
                      f"{f['env_steps_per_s'] / f['raw_physics_steps_per_s']:>9.2f}  mujoco {f['mujoco']}, "
                      f"numpy {f['numpy']}")
     lines.append(f"ours / peer env steps/s: {r['env_speed_ratio']:.2f}x (timestep "
-                 f"{r['our_figures']['timestep']} s, {r['our_figures']['substeps']} substeps, random actions)")
+                 f"{r['our_figures']['timestep']} s, {r['our_figures']['substeps']} substeps, random actions, "
+                 f"median of {r['rounds']} interleaved rounds)")
     return "\n".join(lines)

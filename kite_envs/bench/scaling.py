@@ -1,7 +1,7 @@
 """How the cost of one env step grows with cloud size N, camera count and embodiment DoF.
 
-Each point: ms per ``env.step`` under random joint targets (fixed generator), split into
-the point cloud and everything else. Writes a PNG plot (``--plot``, needs matplotlib).
+Each point: ms per ``env.step`` under random joint targets (fixed generator; best of three
+identical runs), and the point cloud's share of it. Writes a PNG plot (``--plot``, needs matplotlib).
 """
 
 from __future__ import annotations
@@ -15,26 +15,29 @@ import numpy as np
 from kite_envs import embodiments
 
 
-def _ms_per_step(env_id: str, steps: int, **kwargs: Any) -> tuple[float, float]:
+def _ms_per_step(env_id: str, steps: int, repeats: int = 3, **kwargs: Any) -> tuple[float, float]:
+    """(ms per env.step, ms per point cloud), the best of ``repeats`` identical runs (the
+    physics is the same every run, so the spread is the machine's)."""
     env = gym.make(env_id, **kwargs)
     u = env.unwrapped
-    rng = np.random.default_rng(0)
-    env.reset(seed=0)
     low, high = env.action_space.low, env.action_space.high
-    actions = rng.uniform(low, high, size=(steps, len(low))).astype(np.float32)
-    start = time.perf_counter()
-    for a in actions:
-        _, _, terminated, truncated, _ = env.step(a)
-        if terminated or truncated:
-            env.reset()
-    total = (time.perf_counter() - start) / steps * 1e3
-    cloud_rng = np.random.default_rng(1)
-    start = time.perf_counter()
-    for _ in range(steps):
-        u.caster.point_cloud(u.data, cloud_rng)
-    cloud = (time.perf_counter() - start) / steps * 1e3
+    actions = np.random.default_rng(0).uniform(low, high, size=(steps, len(low))).astype(np.float32)
+    totals, clouds = [], []
+    for _ in range(repeats):
+        env.reset(seed=0)
+        start = time.perf_counter()
+        for a in actions:
+            _, _, terminated, truncated, _ = env.step(a)
+            if terminated or truncated:
+                env.reset(seed=0)
+        totals.append((time.perf_counter() - start) / steps * 1e3)
+        cloud_rng = np.random.default_rng(1)
+        start = time.perf_counter()
+        for _ in range(steps):
+            u.caster.point_cloud(u.data, cloud_rng)
+        clouds.append((time.perf_counter() - start) / steps * 1e3)
     env.close()
-    return total, cloud
+    return min(totals), min(clouds)
 
 
 def run(quick: bool = False, plot: str | None = "docs/images/bench_scaling.png") -> dict[str, list[dict[str, Any]]]:
@@ -80,7 +83,7 @@ def _plot(out: dict[str, list[dict[str, Any]]], path: str) -> None:
         ax.grid(alpha=0.3)
     axes[0].set_ylabel("ms per step")
     axes[0].legend()
-    fig.suptitle("Cost of one env step (KeyboardPress, random targets; kite-bench scaling)", fontsize=10)
+    fig.suptitle("Cost of one env step (KeyboardPress, random targets, best of 3; kite-bench scaling)", fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

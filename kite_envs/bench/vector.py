@@ -44,24 +44,29 @@ def _independent_processes(env_id: str, steps: int, count: int = 2) -> float:
     return sum(float(p.communicate(timeout=600)[0].split()[-1]) for p in procs)
 
 
-def run(quick: bool = False, env_id: str = ENV_ID) -> dict[str, Any]:
-    steps = 100 if quick else 400
-    # fixed-size contact arrays in info, so the vector env can stack them
-    single = gym.make(env_id, max_contacts=32)
-    one = _steps_per_s(single, 1, steps)
-    single.close()
-    vec = gym.vector.AsyncVectorEnv([lambda: gym.make(env_id, max_contacts=32)] * 2)
-    two = _steps_per_s(vec, 2, steps)
-    vec.close()
-    ceiling = _independent_processes(env_id, steps)
-    return {"env_id": env_id, "single_env_steps_per_s": one, "async_2_workers_steps_per_s": two,
-            "speedup": two / one, "two_independent_processes_steps_per_s": ceiling,
-            "machine_ceiling_speedup": ceiling / one, "steps_per_worker": steps}
+def run(quick: bool = False, env_id: str = ENV_ID, rounds: int = 3) -> dict[str, Any]:
+    """Medians over ``rounds`` interleaved rounds (this shared machine's speed drifts)."""
+    steps = 100 if quick else 300
+    figures: dict[str, list[float]] = {"single": [], "async": [], "independent": []}
+    make = lambda: gym.make(env_id, max_contacts=32)  # noqa: E731  (fixed-size info: vector envs stack it)
+    for _ in range(rounds):
+        single = make()
+        figures["single"].append(_steps_per_s(single, 1, steps))
+        single.close()
+        vec = gym.vector.AsyncVectorEnv([make] * 2)
+        figures["async"].append(_steps_per_s(vec, 2, steps))
+        vec.close()
+        figures["independent"].append(_independent_processes(env_id, steps))
+    med = {k: float(np.median(v)) for k, v in figures.items()}
+    return {"env_id": env_id, "single_env_steps_per_s": med["single"],
+            "async_2_workers_steps_per_s": med["async"], "speedup": med["async"] / med["single"],
+            "two_independent_processes_steps_per_s": med["independent"],
+            "machine_ceiling_speedup": med["independent"] / med["single"], "steps_per_worker": steps,
+            "rounds": rounds, "all_rounds": figures}
 
 
 def format_table(result: dict[str, Any]) -> str:
-    return (f"{result['env_id']}: 1 env {result['single_env_steps_per_s']:.0f} steps/s, "
-            f"AsyncVectorEnv x2 {result['async_2_workers_steps_per_s']:.0f} steps/s -> "
-            f"{result['speedup']:.2f}x; two independent processes {result['two_independent_processes_steps_per_s']:.0f} "
+    return (f"{result['env_id']}: 1 env {result['single_env_steps_per_s']:.0f} steps/s; "
+            f"AsyncVectorEnv x2 {result['async_2_workers_steps_per_s']:.0f} steps/s -> {result['speedup']:.2f}x; two independent processes {result['two_independent_processes_steps_per_s']:.0f} "
             f"steps/s -> {result['machine_ceiling_speedup']:.2f}x, this machine's ceiling "
-            f"(random targets, {result['steps_per_worker']} steps per worker)")
+            f"(random targets, {result['steps_per_worker']} steps per worker, median of {result['rounds']} rounds)")
