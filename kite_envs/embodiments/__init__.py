@@ -5,7 +5,7 @@
 ('Gripper', 'ShadowHand', 'WujiHand', 'AllegroHand', 'Composite')
 >>> hand = embodiments.load("WujiHand")
 >>> hand.num_joints, len(hand.template)
-(26, 258)
+(26, 255)
 
 ``load`` also takes short aliases (``shadow``, ``wuji``, ``allegro``, ``gripper``,
 ``composite``; case-insensitive), the name of an embodiment added with
