@@ -149,7 +149,6 @@ class KiteEnv(gym.Env):
                                 [object_geoms] + self.task.feature_geoms(self.model), num_points, depth_noise)
         self.contacts = ContactExtractor(self.model, self._robot_geoms, object_geoms)
 
-        n = self.embodiment.num_joints
         lo, hi = self.embodiment.joint_limits.T
         self.action_space = spaces.Box(lo.astype(np.float32), hi.astype(np.float32), dtype=np.float32)
         margin = 0.05  # measured joints may sit slightly past soft limits
@@ -169,7 +168,6 @@ class KiteEnv(gym.Env):
         self._viewer: Any = None
         self._good_state: np.ndarray | None = None
         self._state_spec = mujoco.mjtState.mjSTATE_INTEGRATION
-        self._steps = 0
 
     # ------------------------------------------------------------------ setup
     def _bind_robot(self) -> None:
@@ -180,8 +178,6 @@ class KiteEnv(gym.Env):
                 raise RuntimeError(f"scene actuator {i} does not drive {name}")
         self._robot_qadr = np.array([model.jnt_qposadr[model.joint(ROBOT_PREFIX + emb.model.joint(j).name).id]
                                      for j in range(emb.model.njnt)])
-        self._robot_dofadr = np.array([model.jnt_dofadr[model.joint(ROBOT_PREFIX + emb.model.joint(j).name).id]
-                                       for j in range(emb.model.njnt)])
         self._robot_bodies = np.array([b for b in range(model.nbody) if model.body(b).name.startswith(ROBOT_PREFIX)])
         robot_set = set(self._robot_bodies.tolist())
         self._robot_geoms = np.array([g for g in range(model.ngeom) if int(model.geom_bodyid[g]) in robot_set])
@@ -213,7 +209,6 @@ class KiteEnv(gym.Env):
         mujoco.mj_forward(self.model, self.data)
         mujoco.mj_step(self.model, self.data, nstep=_SETTLE_STEPS)
         self.data.time = 0.0
-        self._steps = 0
         self._save_good_state()
         mujoco.mj_fwdPosition(self.model, self.data)
         status = self._status()
@@ -230,7 +225,6 @@ class KiteEnv(gym.Env):
             self.data.ctrl[:n] = previous + (target - previous) * (k / len(chunks))
             mujoco.mj_step(self.model, self.data, nstep=nstep)
         self._target = target
-        self._steps += 1
         unstable = self._check_stability(warnings_before)
         mujoco.mj_fwdPosition(self.model, self.data)
         status = self._status()
