@@ -385,7 +385,7 @@ def press_plan(embodiment: Embodiment, goal: PressGoal) -> list[Waypoint]:
     return plan
 
 
-_VERIFIED: dict[tuple[int, str, tuple[float, ...]], PinchGrasp] = {}
+_VERIFIED: dict[tuple[Embodiment, str, tuple[float, ...]], PinchGrasp] = {}
 PLANNING_SEED = 2**31 - 1  # sandbox episodes only; evaluation seeds never reach it
 
 
@@ -394,7 +394,7 @@ def verified_grasp(env: Any, goal: GraspGoal) -> PinchGrasp:
     env of the same task and embodiment, seeded with ``PLANNING_SEED``), else the best by
     IK residual. Cached per (embodiment, task, box size) for the process."""
     half = tuple(float(h) for h in goal.half_extents)
-    key = (id(env.embodiment), env.task.name, half)
+    key = (env.embodiment, env.task.name, half)  # the object itself: an id could be reused
     if key in _VERIFIED:
         return _VERIFIED[key]
     from kite_envs.env import KiteEnv

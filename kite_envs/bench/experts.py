@@ -10,6 +10,7 @@ import time
 from typing import Any
 
 import gymnasium as gym
+import numpy as np
 from tqdm import tqdm
 
 import kite_envs
@@ -20,19 +21,28 @@ def evaluate(env_id: str, episodes: int, first_seed: int = 0, progress: bool = T
     env = gym.make(env_id)
     expert = kite_envs.make_expert(env)
     successes, steps_total = 0, 0
+    plan_seconds, act_seconds = [], 0.0
     start = time.perf_counter()
     for seed in tqdm(range(first_seed, first_seed + episodes), desc=env_id, leave=False, disable=not progress):
         obs, info = env.reset(seed=seed)
+        tic = time.perf_counter()
         expert.reset()
+        plan_seconds.append(time.perf_counter() - tic)
         done = False
         while not done:
-            obs, _, terminated, truncated, info = env.step(expert.act(obs))
+            tic = time.perf_counter()
+            action = expert.act(obs)
+            act_seconds += time.perf_counter() - tic
+            obs, _, terminated, truncated, info = env.step(action)
             steps_total += 1
             done = terminated or truncated
         successes += bool(info["is_success"])
     env.close()
     return {"env_id": env_id, "episodes": episodes, "successes": successes, "success_rate": successes / episodes,
-            "mean_steps": steps_total / episodes, "seconds": time.perf_counter() - start}
+            "mean_steps": steps_total / episodes, "seconds": time.perf_counter() - start,
+            # the first plan of a process includes the once-per-embodiment grasp search
+            "first_plan_ms": 1e3 * plan_seconds[0], "plan_ms_median": 1e3 * float(np.median(plan_seconds)),
+            "act_us": 1e6 * act_seconds / steps_total}
 
 
 def run(quick: bool = False, episodes: int | None = None) -> list[dict[str, Any]]:
@@ -55,4 +65,10 @@ def format_table(rows: list[dict[str, Any]]) -> str:
         lines.append(f"{t:<15}" + "".join(f"{c:>14}" for c in cells))
     total = sum(r["seconds"] for r in rows)
     lines.append(f"(scripted expert, seeds 0..{rows[0]['episodes'] - 1} per cell; {total:.0f} s in all)")
+    plan = [r["plan_ms_median"] for r in rows]
+    act = [r["act_us"] for r in rows]
+    first = max(rows, key=lambda r: r["first_plan_ms"])
+    lines.append(f"expert cost: planning at reset {min(plan):.1f}-{max(plan):.1f} ms (median per cell), "
+                 f"act {min(act):.1f}-{max(act):.1f} us per step; the first reset of a process adds the grasp "
+                 f"search, at most {first['first_plan_ms'] / 1e3:.1f} s ({first['env_id']})")
     return "\n".join(lines)

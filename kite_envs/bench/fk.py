@@ -72,6 +72,10 @@ def measure(embodiment: Embodiment, batch: int = 2048, error_configs: int = 1000
     err_p, err_n = fk_max_error(embodiment, error_configs)
     batched = _rate(lambda: embodiment.fk(q), batch, min_seconds)
     loop = _rate(lambda: reference_fk(embodiment, loop_q), len(loop_q), min_seconds)
+    # one IK Jacobian of the scripted expert: FK of n+1 configurations (finite differences)
+    jac_q = q[: embodiment.num_joints + 1]
+    jac_batched = _rate(lambda: embodiment.fk(jac_q), 1, min_seconds)
+    jac_loop = _rate(lambda: reference_fk(embodiment, jac_q), 1, min_seconds)
     return {
         "embodiment": embodiment.name,
         "actuated_joints": embodiment.num_joints,
@@ -84,6 +88,8 @@ def measure(embodiment: Embodiment, batch: int = 2048, error_configs: int = 1000
         "fk_numpy_configs_per_s": batched,
         "mj_kinematics_loop_configs_per_s": loop,
         "speedup_vs_loop": batched / loop,
+        "ik_jacobian_ms": 1e3 / jac_batched,
+        "ik_jacobian_loop_ms": 1e3 / jac_loop,
     }
 
 
@@ -122,4 +128,6 @@ def format_table(rows: list[dict[str, Any]]) -> str:
             f"{r['mj_kinematics_loop_configs_per_s']:>12,.0f}{r['speedup_vs_loop']:>8.0f}")
     lines.append(f"(batch {rows[0]['batch']} configurations per fk call; error over "
                  f"{rows[0]['error_configs']} random configurations; joints = actuated, model = all joints)")
+    lines.append("expert IK Jacobian (FK of n+1 configurations), batched vs loop: " + ", ".join(
+        f"{r['embodiment']} {r['ik_jacobian_ms']:.2f} vs {r['ik_jacobian_loop_ms']:.2f} ms" for r in rows))
     return "\n".join(lines)
