@@ -33,6 +33,7 @@ rolled back to the last good one and the episode is truncated with ``info["unsta
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import Any
 
@@ -114,6 +115,9 @@ class KiteEnv(gym.Env):
             raise ValueError(f"reward_type must be 'sparse' or 'dense', got {reward_type!r}")
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise ValueError(f"render_mode must be None, 'rgb_array' or 'human', got {render_mode!r}")
+        if render_mode == "human" and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+            raise RuntimeError("render_mode='human' opens a MuJoCo viewer window and needs a display (DISPLAY is "
+                               "not set); use render_mode='rgb_array' with MUJOCO_GL=egl to get frames headless")
         if max_contacts is not None and (not isinstance(max_contacts, int) or max_contacts < 1):
             raise ValueError(f"max_contacts must be None or a positive int, got {max_contacts!r}")
         self.max_contacts = max_contacts

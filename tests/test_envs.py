@@ -304,3 +304,10 @@ def test_variable_contact_arrays_need_max_contacts_for_vector_envs():
     assert info["contact_links"] == ("",) * 4
     with pytest.raises(ValueError, match="max_contacts must be None or a positive int"):
         make("KITE/CubePick-Gripper-v0", max_contacts=0)
+
+
+def test_human_rendering_without_a_display_says_what_to_do(monkeypatch):
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    with pytest.raises(RuntimeError, match="needs a display.*render_mode='rgb_array'"):
+        make("KITE/CubePick-Gripper-v0", render_mode="human")
