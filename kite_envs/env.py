@@ -164,6 +164,7 @@ class KiteEnv(gym.Env):
         })
         self._qpos_low, self._qpos_high = self.observation_space["qpos"].low, self.observation_space["qpos"].high
         self._action_low, self._action_high = lo.astype(np.float64), hi.astype(np.float64)
+        self._action_shape = (self.embodiment.num_joints,)
         self.max_delta = rate_limits(self.embodiment)
         self.home = home_pose(self.embodiment)
         self._target = self.home.copy()
@@ -277,8 +278,8 @@ class KiteEnv(gym.Env):
             a = np.asarray(action, dtype=np.float64)
         except (TypeError, ValueError) as err:
             raise ValueError(f"action must be an array of {self.embodiment.num_joints} floats: {err}") from err
-        if a.shape != self.action_space.shape:
-            raise ValueError(f"action has shape {a.shape}; expected {self.action_space.shape} "
+        if a.shape != self._action_shape:  # (Box.shape is a slow property: cached)
+            raise ValueError(f"action has shape {a.shape}; expected {self._action_shape} "
                              f"(joint targets in the order of embodiment.joint_names)")
         if not np.isfinite(a).all():
             bad = [self.embodiment.joint_names[i] for i in np.flatnonzero(~np.isfinite(a))]
