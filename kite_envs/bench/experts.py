@@ -38,7 +38,8 @@ def evaluate(env_id: str, episodes: int, first_seed: int = 0, progress: bool = T
             done = terminated or truncated
         successes += bool(info["is_success"])
     env.close()
-    return {"env_id": env_id, "episodes": episodes, "successes": successes, "success_rate": successes / episodes,
+    return {"env_id": env_id, "episodes": episodes, "first_seed": first_seed, "successes": successes,
+            "success_rate": successes / episodes,
             "mean_steps": steps_total / episodes, "seconds": time.perf_counter() - start,
             # the first plan of a process includes the once-per-embodiment grasp search
             "first_plan_ms": 1e3 * plan_seconds[0], "plan_ms_median": 1e3 * float(np.median(plan_seconds)),
@@ -64,11 +65,12 @@ def format_table(rows: list[dict[str, Any]]) -> str:
             cells.append(f"{r['successes']:>6}/{r['episodes']:<3} {100 * r['success_rate']:3.0f}%" if r else "-")
         lines.append(f"{t:<15}" + "".join(f"{c:>14}" for c in cells))
     total = sum(r["seconds"] for r in rows)
-    lines.append(f"(scripted expert, seeds 0..{rows[0]['episodes'] - 1} per cell; {total:.0f} s in all)")
+    first = rows[0]["first_seed"]
+    lines.append(f"(scripted expert, seeds {first}..{first + rows[0]['episodes'] - 1} per cell; {total:.0f} s in all)")
     plan = [r["plan_ms_median"] for r in rows]
     act = [r["act_us"] for r in rows]
-    first = max(rows, key=lambda r: r["first_plan_ms"])
+    slowest = max(rows, key=lambda r: r["first_plan_ms"])
     lines.append(f"expert cost: planning at reset {min(plan):.1f}-{max(plan):.1f} ms (median per cell), "
                  f"act {min(act):.1f}-{max(act):.1f} us per step; the first reset of a process adds the grasp "
-                 f"search, at most {first['first_plan_ms'] / 1e3:.1f} s ({first['env_id']})")
+                 f"search, at most {slowest['first_plan_ms'] / 1e3:.1f} s ({slowest['env_id']})")
     return "\n".join(lines)
