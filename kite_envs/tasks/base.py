@@ -10,6 +10,7 @@ quaternions (w, x, y, z).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -111,6 +112,17 @@ class Task:
     def expert_goals(self, model: mujoco.MjModel, data: mujoco.MjData) -> list[GraspGoal | PressGoal]:
         """Privileged plan for the scripted expert (current episode)."""
         raise NotImplementedError
+
+
+def reach(data: mujoco.MjData, bodies: np.ndarray, point: np.ndarray, scale: float = 0.05) -> float:
+    """exp(-d / scale), d = distance (m) from ``point`` to the nearest origin of ``bodies``."""
+    offsets = data.xpos[bodies] - point
+    return math.exp(-math.sqrt(float((offsets * offsets).sum(axis=1).min())) / scale)
+
+
+def off_table(pos: np.ndarray, table_half: tuple[float, ...], floor: float) -> bool:
+    """True when ``pos`` (world, m) is beyond the table's edge or below ``floor``."""
+    return abs(pos[0]) > table_half[0] or abs(pos[1]) > table_half[1] or pos[2] < floor
 
 
 def body_z_axis(data: mujoco.MjData, body: int) -> np.ndarray:

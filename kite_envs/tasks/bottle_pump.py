@@ -22,7 +22,7 @@ import numpy as np
 
 from kite_envs.contacts import ContactSet
 from kite_envs.scene import OBJECT_CONAFFINITY, OBJECT_CONTYPE, TABLE_HALF
-from kite_envs.tasks.base import OBJ, PressGoal, Task, TaskStatus, body_z_axis, yaw_quat
+from kite_envs.tasks.base import OBJ, PressGoal, Task, TaskStatus, body_z_axis, off_table, reach, yaw_quat
 
 BOTTLE_RADIUS, BOTTLE_HALF_HEIGHT, BOTTLE_MASS = 0.035, 0.06, 0.6
 NECK_RADIUS, NECK_HALF = 0.01, 0.012
@@ -80,25 +80,25 @@ class BottlePump(Task):
 
     def press_fraction(self, data: mujoco.MjData) -> float:
         """How far the head is down, as a fraction of its travel (0 = rest, 1 = bottom)."""
-        return float(np.clip(-data.qpos[self._pump_qadr] / TRAVEL, 0.0, 1.0))
+        return min(max(-float(data.qpos[self._pump_qadr]) / TRAVEL, 0.0), 1.0)
 
     def tilt(self, data: mujoco.MjData) -> float:
         """Angle between the bottle's axis and world z, radians."""
-        return float(np.arccos(np.clip(body_z_axis(data, self._bottle)[2], -1.0, 1.0)))
+        return math.acos(min(max(float(data.xmat[self._bottle, 8]), -1.0), 1.0))  # xmat[2, 2]: z of its z axis
 
     def evaluate(self, model: mujoco.MjModel, data: mujoco.MjData, contacts: ContactSet,
                  robot_bodies: np.ndarray) -> TaskStatus:
         press, tilt = self.press_fraction(data), self.tilt(data)
         pos = data.xpos[self._bottle].copy()
-        off_table = bool(np.any(np.abs(pos[:2]) > np.array(TABLE_HALF[:2])) or pos[2] < 0.0)
+        left = off_table(pos, TABLE_HALF, 0.0)
         tipped = tilt > FAIL_TILT
         head_pos = data.xpos[self._head].copy()
-        reach = float(np.exp(-np.min(np.linalg.norm(data.xpos[robot_bodies] - head_pos, axis=1)) / 0.05))
-        dense = (0.3 * reach + 0.7 * min(1.0, press / SUCCESS_PRESS)) * max(0.0, math.cos(tilt))
+        dense = (0.3 * reach(data, robot_bodies, head_pos) + 0.7 * min(1.0, press / SUCCESS_PRESS)) * max(
+            0.0, math.cos(tilt))
         state = {"object_pos": pos, "object_quat": data.xquat[self._bottle].copy(), "pump_press": press,
                  "pump_head_pos": head_pos, "tilt": tilt}
-        reason = "bottle tipped over" if tipped else ("bottle left the table" if off_table else "")
-        return TaskStatus(success=bool(press >= SUCCESS_PRESS and tilt <= UPRIGHT_TILT), failure=tipped or off_table,
+        reason = "bottle tipped over" if tipped else ("bottle left the table" if left else "")
+        return TaskStatus(success=bool(press >= SUCCESS_PRESS and tilt <= UPRIGHT_TILT), failure=tipped or left,
                           dense_reward=float(dense), state=state, failure_reason=reason)
 
     def expert_goals(self, model: mujoco.MjModel, data: mujoco.MjData) -> list[PressGoal]:

@@ -17,7 +17,7 @@ import numpy as np
 
 from kite_envs.contacts import ContactSet
 from kite_envs.scene import OBJECT_CONAFFINITY, OBJECT_CONTYPE, TABLE_HALF
-from kite_envs.tasks.base import OBJ, GraspGoal, Task, TaskStatus, yaw_quat
+from kite_envs.tasks.base import OBJ, GraspGoal, Task, TaskStatus, off_table, reach, yaw_quat
 
 HALF = 0.025  # m
 MASS = 0.075  # kg
@@ -56,13 +56,12 @@ class CubePick(Task):
         lift = float(pos[2] - HALF)
         touching = len(contacts) > 0
         self._hold = self._hold + 1 if (lift >= LIFT and touching) else 0
-        off_table = bool(np.any(np.abs(pos[:2]) > np.array(TABLE_HALF[:2])) or pos[2] < -0.02)
-        reach = float(np.exp(-np.min(np.linalg.norm(data.xpos[robot_bodies] - pos, axis=1)) / 0.05))
-        dense = 0.2 * reach + 0.2 * touching + 0.6 * float(np.clip(lift / LIFT, 0.0, 1.0))
+        fell = off_table(pos, TABLE_HALF, -0.02)
+        dense = 0.2 * reach(data, robot_bodies, pos) + 0.2 * touching + 0.6 * min(max(lift / LIFT, 0.0), 1.0)
         state = {"object_pos": pos, "object_quat": data.xquat[self._body].copy(), "lift_height": lift,
                  "hold_time": self._hold * 0.05}
-        return TaskStatus(success=self._hold >= HOLD_STEPS, failure=off_table, dense_reward=dense, state=state,
-                          failure_reason="cube fell off the table" if off_table else "")
+        return TaskStatus(success=self._hold >= HOLD_STEPS, failure=fell, dense_reward=dense, state=state,
+                          failure_reason="cube fell off the table" if fell else "")
 
     def expert_goals(self, model: mujoco.MjModel, data: mujoco.MjData) -> list[GraspGoal]:
         quat = data.xquat[self._body]

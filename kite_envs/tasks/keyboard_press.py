@@ -19,7 +19,7 @@ import numpy as np
 
 from kite_envs.contacts import ContactSet
 from kite_envs.scene import OBJECT_CONAFFINITY, OBJECT_CONTYPE
-from kite_envs.tasks.base import OBJ, PressGoal, Task, TaskStatus, yaw_quat
+from kite_envs.tasks.base import OBJ, PressGoal, Task, TaskStatus, reach, yaw_quat
 
 ROWS, COLS = 2, 4
 PITCH = 0.030  # m
@@ -89,11 +89,11 @@ class KeyboardPress(Task):
         others = np.delete(press, self.target)
         success = bool(press[self.target] >= SUCCESS_PRESS and others.max() < OTHER_LIMIT)
         target_pos = data.xpos[self._keys[self.target]]
-        reach = float(np.exp(-np.min(np.linalg.norm(data.xpos[robot_bodies] - target_pos, axis=1)) / 0.05))
-        dense = 0.3 * reach + 0.7 * min(1.0, press[self.target] / SUCCESS_PRESS) - float(others.max())
+        dense = (0.3 * reach(data, robot_bodies, target_pos) + 0.7 * min(1.0, press[self.target] / SUCCESS_PRESS)
+                 - float(others.max()))
         state = {"target_key": self.target, "key_press": press.copy(), "target_key_pos": target_pos.copy(),
                  "keyboard_pos": data.xpos[self._board].copy(), "keyboard_quat": data.xquat[self._board].copy()}
-        return TaskStatus(success=success, failure=False, dense_reward=float(np.clip(dense, 0.0, 1.0)), state=state)
+        return TaskStatus(success=success, failure=False, dense_reward=min(max(dense, 0.0), 1.0), state=state)
 
     def expert_goals(self, model: mujoco.MjModel, data: mujoco.MjData) -> list[PressGoal]:
         tops = data.xpos[self._keys] + np.array([0, 0, CAP_HALF[2]])
