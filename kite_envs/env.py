@@ -171,8 +171,8 @@ class KiteEnv(gym.Env):
         self._cloud_rng = np.random.default_rng(0)
         self._renderer: mujoco.Renderer | None = None
         self._viewer: Any = None
-        self._good_state: np.ndarray | None = None
         self._state_spec = mujoco.mjtState.mjSTATE_INTEGRATION
+        self._good_state = np.empty(mujoco.mj_stateSize(self.model, self._state_spec))
 
     # ------------------------------------------------------------------ setup
     def _bind_robot(self) -> None:
@@ -290,9 +290,6 @@ class KiteEnv(gym.Env):
         return int(self.data.warning.number[_BAD_WARNINGS].sum())
 
     def _save_good_state(self) -> None:
-        size = mujoco.mj_stateSize(self.model, self._state_spec)
-        if self._good_state is None or self._good_state.size != size:
-            self._good_state = np.empty(size)
         mujoco.mj_getState(self.model, self.data, self._good_state, self._state_spec)
 
     def _check_stability(self, warnings_before: int) -> str:

@@ -92,7 +92,6 @@ def new_scene_spec(name: str) -> mujoco.MjSpec:
                     castshadow=True)
     world.add_light(name="fill_light", pos=[-0.6, 0.4, 1.2], dir=[0.5, -0.33, -1], diffuse=[0.35, 0.35, 0.35],
                     castshadow=False)
-    world.add_camera(name="overview", pos=[0.55, -0.55, 0.5], xyaxes=[0.707, 0.707, 0, -0.3, 0.3, 0.9])
     return spec
 
 

@@ -11,7 +11,7 @@ quaternions (w, x, y, z).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import mujoco
@@ -60,15 +60,15 @@ class PressGoal:
     """Expert plan: press a point straight down (world -z).
 
     point (3,) m on top of the part to press; radius (m) of the part's top;
-    travel (m) to push beyond the rest position; yaw (rad) of the part's layout;
-    keep_out (K, 3) m, tops of parts not to touch (may be empty).
+    travel (m) to push beyond the rest position; yaw (rad) of the part's layout.
+    Neighbouring parts are kept clear by the expert's press posture (its pressing face
+    sticks out below everything else), so they need not be listed.
     """
 
     point: np.ndarray
     radius: float
     travel: float
     yaw: float
-    keep_out: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
 
 
 class Task:

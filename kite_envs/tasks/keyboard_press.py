@@ -96,6 +96,5 @@ class KeyboardPress(Task):
         return TaskStatus(success=success, failure=False, dense_reward=min(max(dense, 0.0), 1.0), state=state)
 
     def expert_goals(self, model: mujoco.MjModel, data: mujoco.MjData) -> list[PressGoal]:
-        tops = data.xpos[self._keys] + np.array([0, 0, CAP_HALF[2]])
-        return [PressGoal(point=tops[self.target].copy(), radius=CAP_HALF[0], travel=TRAVEL + 0.003,
-                          yaw=self._yaw, keep_out=np.delete(tops, self.target, axis=0))]
+        top = data.xpos[self._keys[self.target]] + np.array([0, 0, CAP_HALF[2]])
+        return [PressGoal(point=top, radius=CAP_HALF[0], travel=TRAVEL + 0.003, yaw=self._yaw)]
