@@ -46,10 +46,10 @@ class ContactExtractor:
     """
 
     def __init__(self, model: mujoco.MjModel, robot_geoms: np.ndarray, object_geoms: np.ndarray) -> None:
-        self._is_robot = np.zeros(model.ngeom, dtype=bool)
-        self._is_robot[np.asarray(robot_geoms, dtype=np.int64)] = True
-        self._is_object = np.zeros(model.ngeom, dtype=bool)
-        self._is_object[np.asarray(object_geoms, dtype=np.int64)] = True
+        # geom class: 0 other, 1 object, 2 robot; a pair's code is 3 * class(geom1) + class(geom2)
+        self._geom_class = np.zeros(model.ngeom, dtype=np.int8)
+        self._geom_class[np.asarray(object_geoms, dtype=np.int64)] = 1
+        self._geom_class[np.asarray(robot_geoms, dtype=np.int64)] = 2
         self._geom_body = model.geom_bodyid.copy()
 
     def extract(self, data: mujoco.MjData) -> ContactSet:
@@ -57,19 +57,21 @@ class ContactExtractor:
         if n == 0:
             return _empty()
         con = data.contact
-        g1, g2 = con.geom1[:n], con.geom2[:n]
-        object_first = self._is_object[g1] & self._is_robot[g2]
-        object_second = self._is_robot[g1] & self._is_object[g2]
-        keep = (object_first | object_second) & (con.exclude[:n] == 0)
-        if not keep.any():
+        geom = con.geom[:n]
+        code = 3 * self._geom_class[geom[:, 0]] + self._geom_class[geom[:, 1]]
+        keep = np.flatnonzero(((code == _OBJECT_ROBOT) | (code == _ROBOT_OBJECT)) & (con.exclude[:n] == 0))
+        if keep.size == 0:
             return _empty()
-        normal = con.frame[:n, :3][keep]
-        sign = np.where(object_first[keep], 1.0, -1.0)[:, None]  # n points geom1 -> geom2
-        n_out = normal * sign
-        points = con.pos[:n][keep] - 0.5 * con.dist[:n][keep][:, None] * n_out
-        robot_geom = np.where(object_first[keep], g2[keep], g1[keep])
-        object_geom = np.where(object_first[keep], g1[keep], g2[keep])
+        object_first = code[keep] == _OBJECT_ROBOT
+        n_out = con.frame[keep, :3] * np.where(object_first, 1.0, -1.0)[:, None]  # n points geom1 -> geom2
+        points = con.pos[keep] - (0.5 * con.dist[keep])[:, None] * n_out
+        pair = geom[keep]
+        robot_geom = np.where(object_first, pair[:, 1], pair[:, 0])
+        object_geom = np.where(object_first, pair[:, 0], pair[:, 1])
         return ContactSet(points, n_out, self._geom_body[robot_geom], object_geom)
+
+
+_OBJECT_ROBOT, _ROBOT_OBJECT = 3 * 1 + 2, 3 * 2 + 1
 
 
 def _empty() -> ContactSet:

@@ -33,6 +33,7 @@ rolled back to the last good one and the episode is truncated with ``info["unsta
 
 from __future__ import annotations
 
+import math
 import os
 from pathlib import Path
 from typing import Any
@@ -54,8 +55,8 @@ _INTERPOLATION_CHUNKS = 5  # servo targets are ramped in this many pieces per st
 _SETTLE_STEPS = 50  # physics steps at reset so objects come to rest on the table
 HOME_CLEARANCE = 0.24  # m: lowest robot point above the table at the home pose
 HOME_XY = (-0.10, 0.0)  # m
-_BAD_WARNINGS = np.array([int(mujoco.mjtWarning.mjWARN_BADQACC), int(mujoco.mjtWarning.mjWARN_BADQPOS),
-                          int(mujoco.mjtWarning.mjWARN_BADQVEL)])
+_BAD_QACC, _BAD_QPOS, _BAD_QVEL = (int(mujoco.mjtWarning.mjWARN_BADQACC), int(mujoco.mjtWarning.mjWARN_BADQPOS),
+                                   int(mujoco.mjtWarning.mjWARN_BADQVEL))
 
 
 def rate_limits(embodiment: Embodiment) -> np.ndarray:
@@ -173,6 +174,10 @@ class KiteEnv(gym.Env):
         self._viewer: Any = None
         self._state_spec = mujoco.mjtState.mjSTATE_INTEGRATION
         self._good_state = np.empty(mujoco.mj_stateSize(self.model, self._state_spec))
+        # Views into MjData's fixed buffers, read every step (each attribute access makes a new view).
+        self._ctrl, self._qpos, self._qvel = self.data.ctrl, self.data.qpos, self.data.qvel
+        self._warning_counts = self.data.warning.number
+        self._ramp = np.cumsum(self._chunks)[:, None] / substeps  # fraction of the step done after each chunk
 
     # ------------------------------------------------------------------ setup
     def _bind_robot(self) -> None:
@@ -186,8 +191,7 @@ class KiteEnv(gym.Env):
         self._robot_bodies = np.array([b for b in range(model.nbody) if model.body(b).name.startswith(ROBOT_PREFIX)])
         robot_set = set(self._robot_bodies.tolist())
         self._robot_geoms = np.array([g for g in range(model.ngeom) if int(model.geom_bodyid[g]) in robot_set])
-        self._body_names = np.array([model.body(b).name.removeprefix(ROBOT_PREFIX) for b in range(model.nbody)],
-                                    dtype=object)
+        self._body_names = [model.body(b).name.removeprefix(ROBOT_PREFIX) for b in range(model.nbody)]
 
     # ------------------------------------------------------------------ API
     @property
@@ -222,12 +226,13 @@ class KiteEnv(gym.Env):
     def step(self, action):
         action = self._check_action(action)
         previous = self._target
-        target = previous + np.minimum(np.maximum(action - previous, -self.max_delta), self.max_delta)
+        step = np.minimum(np.maximum(action - previous, -self.max_delta), self.max_delta)
+        target = previous + step
         warnings_before = self._warning_count()
         n = len(target)
-        chunks = self._chunks
-        for k, nstep in enumerate(chunks, start=1):
-            self.data.ctrl[:n] = previous + (target - previous) * (k / len(chunks))
+        ramp = previous + self._ramp * step  # (chunks, n): the servo targets of each chunk
+        for ctrl, nstep in zip(ramp, self._chunks):
+            self._ctrl[:n] = ctrl
             mujoco.mj_step(self.model, self.data, nstep=nstep)
         self._target = target
         unstable = self._check_stability(warnings_before)
@@ -281,26 +286,29 @@ class KiteEnv(gym.Env):
         if a.shape != self._action_shape:  # (Box.shape is a slow property: cached)
             raise ValueError(f"action has shape {a.shape}; expected {self._action_shape} "
                              f"(joint targets in the order of embodiment.joint_names)")
-        if not np.isfinite(a).all():
+        if not math.isfinite(a.sum()) and not np.isfinite(a).all():  # (the sum alone is one cheap test)
             bad = [self.embodiment.joint_names[i] for i in np.flatnonzero(~np.isfinite(a))]
             raise ValueError(f"action contains NaN or inf for joints {bad}; nothing was applied")
         return np.minimum(np.maximum(a, self._action_low), self._action_high)
 
     def _warning_count(self) -> int:
-        return int(self.data.warning.number[_BAD_WARNINGS].sum())
+        counts = self._warning_counts
+        return int(counts[_BAD_QACC]) + int(counts[_BAD_QPOS]) + int(counts[_BAD_QVEL])
 
     def _save_good_state(self) -> None:
         mujoco.mj_getState(self.model, self.data, self._good_state, self._state_spec)
 
     def _check_stability(self, warnings_before: int) -> str:
-        finite = np.isfinite(self.data.qpos).all() and np.isfinite(self.data.qvel).all()
+        # MuJoCo resets and warns on bad values found during a step; the last integration
+        # of the step is only checked by the next one, hence the test of the final state.
+        finite = math.isfinite(self._qpos.sum() + self._qvel.sum())
         if finite and self._warning_count() == warnings_before:
             self._save_good_state()
             return ""
         reason = ("MuJoCo reported unstable simulation (bad qpos/qvel/qacc)" if finite
                   else "non-finite simulation state")
         mujoco.mj_setState(self.model, self.data, self._good_state, self._state_spec)
-        self.data.ctrl[: len(self._target)] = self._target
+        self._ctrl[: len(self._target)] = self._target
         return f"{reason} at t={self.data.time:.2f} s; state rolled back to the last good step"
 
     def _status(self):
@@ -310,14 +318,15 @@ class KiteEnv(gym.Env):
 
     def _observation(self) -> dict[str, np.ndarray]:
         cloud = self.caster.point_cloud(self.data, self._cloud_rng)
-        qpos = np.minimum(np.maximum(self.data.qpos[self._act_qadr], self._qpos_low), self._qpos_high)
-        points = np.minimum(np.maximum(cloud.points, np.float32(-2.0)), np.float32(2.0))
-        return {"point_cloud": points, "point_features": cloud.features, "qpos": qpos.astype(np.float32)}
+        qpos = np.clip(self._qpos[self._act_qadr].astype(np.float32), self._qpos_low, self._qpos_high)
+        return {"point_cloud": np.clip(cloud.points, -2.0, 2.0, out=cloud.points), "point_features": cloud.features,
+                "qpos": qpos}
 
     def _info(self, status) -> dict[str, Any]:
         contacts = self._last_contacts
         points, normals = contacts.points, contacts.normals
-        links = tuple(str(n) for n in self._body_names[contacts.robot_bodies])
+        names = self._body_names
+        links = tuple(names[b] for b in contacts.robot_bodies.tolist())
         info: dict[str, Any] = {}
         if self.max_contacts is not None:
             k = min(len(points), self.max_contacts)

@@ -40,15 +40,27 @@ class DepthCamera:
     width: int = 40
     height: int = 40
 
-    def ray_directions(self) -> np.ndarray:
-        """(height*width, 3) unit ray directions, world frame, row-major from the top-left."""
+    def frame(self) -> np.ndarray:
+        """(3, 3) rows = the camera's right, up and forward unit vectors, world frame."""
         forward = np.subtract(self.target, self.position).astype(float)
         forward /= np.linalg.norm(forward)
         right = np.cross(forward, [0.0, 0.0, 1.0])
         right /= np.linalg.norm(right)
-        up = np.cross(right, forward)
+        return np.stack([right, np.cross(right, forward), forward])
+
+    def half_extent(self) -> tuple[float, float]:
+        """(tan of half the horizontal field of view, tan of half the vertical one)."""
         half_h = math.tan(math.radians(self.fovy) / 2)
-        half_w = half_h * self.width / self.height
+        return half_h * self.width / self.height, half_h
+
+    def ray_directions(self) -> np.ndarray:
+        """(height*width, 3) unit ray directions, world frame, row-major from the top-left.
+
+        Pixel (row i, column j) looks along ``forward + u_j right + v_i up`` with
+        ``u_j = ((j + 0.5) / width * 2 - 1) * half_w`` and ``v_i = (1 - (i + 0.5) / height * 2) * half_h``.
+        """
+        right, up, forward = self.frame()
+        half_w, half_h = self.half_extent()
         u = (np.arange(self.width) + 0.5) / self.width * 2 - 1
         v = 1 - (np.arange(self.height) + 0.5) / self.height * 2
         uu, vv = np.meshgrid(u * half_w, v * half_h)

@@ -6,11 +6,13 @@ cloud is segmented from table and robot and the robot occludes what it covers. H
 are resampled to a fixed N points with a generator the environment seeds from
 ``reset(seed=...)``, so clouds are reproducible.
 
-Two shortcuts make this cheap without changing a single point (``RayCaster.cast_all``
+Two shortcuts make this cheap without changing a single hit (``RayCaster.cast_all``
 is the brute-force reference the tests compare against):
 
-- only rays whose direction passes through the bounding sphere of the task objects
-  are cast (the others cannot hit an object), up to that sphere's far side;
+- each camera casts only the pixels of the image rectangle that bounds the projected
+  corners of the object geoms' bounding boxes (the projection of a box in front of a
+  camera lies in the hull of its projected corners, so no other ray can hit an
+  object), and only up to the farthest corner;
 - rays test only geom groups that can stand in front of an object: robot and object
   collision shapes (groups 0, 3, 4, 5). The table and floor (group 2, ``SCENE_GROUP``)
   are skipped - they are never between a camera above the table and an object on it -
@@ -19,6 +21,7 @@ is the brute-force reference the tests compare against):
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import mujoco
@@ -27,6 +30,7 @@ import numpy as np
 from kite_envs.scene import SCENE_GROUP, DepthCamera
 
 RAY_GROUPS = np.array([1, 0, 0, 1, 1, 1], dtype=np.uint8)  # geom groups that block rays
+_BOX_CORNERS = np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)], dtype=np.float64)
 
 
 @dataclass
@@ -65,14 +69,28 @@ class RayCaster:
         self.depth_noise = depth_noise
         self.max_depth = max_depth
         self._object_geoms = np.asarray(object_geoms, dtype=np.int64)
+        aabb = model.geom_aabb[self._object_geoms]  # (G, 6): centre, half sizes; geom frame, m
+        self._local_corners = aabb[:, None, :3] + aabb[:, None, 3:] * (2 * _BOX_CORNERS - 1)  # (G, 8, 3)
         self._origins = [np.asarray(c.position, dtype=np.float64) for c in cameras]
         self._dirs = [np.ascontiguousarray(c.ray_directions()) for c in cameras]
         self._offsets = np.cumsum([0] + [len(d) for d in self._dirs])
+        self._grids = [d.reshape(c.height, c.width, 3) for c, d in zip(cameras, self._dirs)]
+        self._index_grids = [np.arange(self._offsets[k], self._offsets[k + 1]).reshape(c.height, c.width)
+                             for k, c in enumerate(cameras)]  # global ray index of each pixel
+        self._origin_stack = np.stack(self._origins)
+        self._frame_stack_t = np.stack([c.frame().T for c in cameras])
+        self._half_extents = [c.half_extent() for c in cameras]
         self._is_object = np.zeros(model.ngeom + 1, dtype=bool)  # index -1 (miss) -> last entry, False
         self._is_object[self._object_geoms] = True
         self.set_features(feature_geoms)
-        self._all_origins = np.concatenate([np.broadcast_to(o, d.shape) for o, d in zip(self._origins, self._dirs)])
-        self._all_dirs = np.concatenate(self._dirs)
+        # (C order matters: concatenating broadcast views gives Fortran order, which np.take copies per call)
+        self._all_origins = np.ascontiguousarray(
+            np.concatenate([np.broadcast_to(o, d.shape) for o, d in zip(self._origins, self._dirs)]))
+        self._all_dirs = np.ascontiguousarray(np.concatenate(self._dirs))
+        # Output buffers: each camera's mj_multiRay writes into a contiguous slice.
+        self._ray_buf = np.empty(self.num_rays, dtype=np.int64)
+        self._geomid_buf = np.empty(self.num_rays, dtype=np.int32)
+        self._dist_buf = np.empty(self.num_rays, dtype=np.float64)
 
     def set_features(self, feature_geoms: list[np.ndarray]) -> None:
         """Replace the feature columns (e.g. a new target key each episode)."""
@@ -89,37 +107,51 @@ class RayCaster:
     def num_rays(self) -> int:
         return int(self._offsets[-1])
 
-    def _object_sphere(self, data: mujoco.MjData) -> tuple[np.ndarray, float]:
-        centres = data.geom_xpos[self._object_geoms]
-        radii = self.model.geom_rbound[self._object_geoms]
-        lo, hi = (centres - radii[:, None]).min(axis=0), (centres + radii[:, None]).max(axis=0)
-        centre = (lo + hi) / 2
-        return centre, float((np.linalg.norm(centres - centre, axis=1) + radii).max())
+    def _object_corners(self, data: mujoco.MjData) -> np.ndarray:
+        """(G * 8, 3) corners of every object geom's bounding box (``geom_aabb``, in the
+        geom's frame) at its current pose, world frame, m."""
+        rot = data.geom_xmat[self._object_geoms].reshape(-1, 3, 3)
+        corners = data.geom_xpos[self._object_geoms][:, None] + np.einsum("gij,gkj->gki", rot, self._local_corners)
+        return corners.reshape(-1, 3)
+
+    def _cast_into_buffers(self, data: mujoco.MjData) -> int:
+        """Casts the rays that can reach an object (see the module docstring); fills the
+        first ``count`` entries of the ray / geom id / distance buffers, returns ``count``."""
+        relative = self._object_corners(data)[None] - self._origin_stack[:, None]  # (C, G * 8, 3)
+        cam = relative @ self._frame_stack_t  # camera coordinates: right, up, forward
+        depth = cam[..., 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            tan_x, tan_y = cam[..., 0] / depth, cam[..., 1] / depth
+        bounds = np.stack([depth.min(axis=1), tan_x.min(axis=1), tan_x.max(axis=1), tan_y.min(axis=1),
+                           tan_y.max(axis=1), np.sqrt((relative * relative).sum(axis=2)).max(axis=1)], axis=1)
+        count = 0
+        for k, (near, tx_lo, tx_hi, ty_lo, ty_hi, far) in enumerate(bounds.tolist()):
+            camera = self.cameras[k]
+            if near > 1e-6:
+                # pixel (i, j) looks along tangents (u_j, v_i): see DepthCamera.ray_directions
+                half_w, half_h = self._half_extents[k]
+                col0 = max(0, math.ceil((tx_lo / half_w + 1) * camera.width / 2 - 0.5 - 1e-6))
+                col1 = min(camera.width - 1, math.floor((tx_hi / half_w + 1) * camera.width / 2 - 0.5 + 1e-6))
+                row0 = max(0, math.ceil((1 - ty_hi / half_h) * camera.height / 2 - 0.5 - 1e-6))
+                row1 = min(camera.height - 1, math.floor((1 - ty_lo / half_h) * camera.height / 2 - 0.5 + 1e-6))
+                if col1 < col0 or row1 < row0:
+                    continue
+                dirs = self._grids[k][row0:row1 + 1, col0:col1 + 1].reshape(-1)
+                rays = self._index_grids[k][row0:row1 + 1, col0:col1 + 1].reshape(-1)
+            else:  # a corner at or behind the camera's image plane: cast every pixel
+                dirs, rays = self._dirs[k].reshape(-1), self._index_grids[k].reshape(-1)
+            end = count + len(rays)
+            self._ray_buf[count:end] = rays
+            mujoco.mj_multiRay(self.model, data, self._origins[k], dirs, RAY_GROUPS, 1, -1,
+                               self._geomid_buf[count:end], self._dist_buf[count:end], None, len(rays),
+                               min(self.max_depth, far * (1 + 1e-9)))
+            count = end
+        return count
 
     def cast(self, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The rays that can reach an object: (ray index, hit geom id or -1, distance in m)."""
-        centre, radius = self._object_sphere(data)
-        indices, geomids, dists = [], [], []
-        for k, (origin, dirs) in enumerate(zip(self._origins, self._dirs)):
-            to_centre = centre - origin
-            distance = float(np.sqrt(to_centre @ to_centre))
-            if distance > radius:
-                cos_cone = np.sqrt(1.0 - (radius / distance) ** 2)
-                rays = np.flatnonzero(dirs @ (to_centre / distance) >= cos_cone - 1e-9)
-            else:
-                rays = np.arange(len(dirs))
-            if rays.size == 0:
-                continue
-            geomid = np.empty(rays.size, dtype=np.int32)
-            dist = np.empty(rays.size, dtype=np.float64)
-            mujoco.mj_multiRay(self.model, data, origin, np.ascontiguousarray(dirs[rays]).reshape(-1), RAY_GROUPS,
-                               1, -1, geomid, dist, None, rays.size, min(self.max_depth, distance + radius))
-            indices.append(rays + self._offsets[k])
-            geomids.append(geomid)
-            dists.append(dist)
-        if not indices:
-            return np.zeros(0, np.int64), np.zeros(0, np.int32), np.zeros(0)
-        return np.concatenate(indices), np.concatenate(geomids), np.concatenate(dists)
+        count = self._cast_into_buffers(data)
+        return self._ray_buf[:count].copy(), self._geomid_buf[:count].copy(), self._dist_buf[:count].copy()
 
     def cast_all(self, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
         """Brute-force reference: every ray, table and floor included, no cut-off."""
@@ -136,17 +168,28 @@ class RayCaster:
     def point_cloud(self, data: mujoco.MjData, rng: np.random.Generator) -> PointCloud:
         """Object points seen by the cameras, resampled to N with ``rng``.
 
-        With no object visible, all N points are zeros and every feature is 0.
+        With M >= N object hits, N distinct hits are drawn uniformly; with fewer, every hit
+        is kept once and the other N - M points are drawn from them with replacement (the M
+        come first, in ray order). With no object visible, all N points are zeros and every
+        feature is 0.
         """
-        rays, geomid, dist = self.cast(data)
+        count = self._cast_into_buffers(data)
+        geomid = self._geomid_buf[:count]
         hits = np.flatnonzero(self._is_object[geomid])
-        n = self.num_points
-        if hits.size == 0:
+        n, m = self.num_points, hits.size
+        if m == 0:
             return PointCloud(np.zeros((n, 3), np.float32), np.zeros((n, self.num_features), np.float32), 0)
-        pick = hits[rng.choice(hits.size, size=n, replace=hits.size < n)]
-        depth = dist[pick]
+        if m > n:
+            pick = hits[np.argpartition(rng.random(m), n - 1)[:n]]  # the n smallest of m random keys
+        elif m == n:
+            pick = hits
+        else:
+            extra = (rng.random(n - m) * m).astype(np.intp)  # uniform over the m hits (bias < m / 2**53)
+            pick = np.concatenate([hits, hits[extra]])
+        depth = np.take(self._dist_buf, pick)
         if self.depth_noise > 0:
             depth = depth + rng.normal(0.0, self.depth_noise, size=n)
-        ray = rays[pick]
-        points = self._all_origins[ray] + self._all_dirs[ray] * depth[:, None]
-        return PointCloud(points.astype(np.float32), self._feature_table[geomid[pick]], int(hits.size))
+        ray = np.take(self._ray_buf, pick)  # (np.take is twice as fast as fancy indexing here)
+        points = np.take(self._all_origins, ray, axis=0) + np.take(self._all_dirs, ray, axis=0) * depth[:, None]
+        features = np.take(self._feature_table, np.take(geomid, pick), axis=0)
+        return PointCloud(points.astype(np.float32), features, int(m))
