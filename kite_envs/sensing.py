@@ -111,7 +111,7 @@ class RayCaster:
         """(G * 8, 3) corners of every object geom's bounding box (``geom_aabb``, in the
         geom's frame) at its current pose, world frame, m."""
         rot = data.geom_xmat[self._object_geoms].reshape(-1, 3, 3)
-        corners = data.geom_xpos[self._object_geoms][:, None] + np.einsum("gij,gkj->gki", rot, self._local_corners)
+        corners = data.geom_xpos[self._object_geoms][:, None] + self._local_corners @ rot.transpose(0, 2, 1)
         return corners.reshape(-1, 3)
 
     def _cast_into_buffers(self, data: mujoco.MjData) -> int:
@@ -119,13 +119,13 @@ class RayCaster:
         first ``count`` entries of the ray / geom id / distance buffers, returns ``count``."""
         relative = self._object_corners(data)[None] - self._origin_stack[:, None]  # (C, G * 8, 3)
         cam = relative @ self._frame_stack_t  # camera coordinates: right, up, forward
-        depth = cam[..., 2]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            tan_x, tan_y = cam[..., 0] / depth, cam[..., 1] / depth
-        bounds = np.stack([depth.min(axis=1), tan_x.min(axis=1), tan_x.max(axis=1), tan_y.min(axis=1),
-                           tan_y.max(axis=1), np.sqrt((relative * relative).sum(axis=2)).max(axis=1)], axis=1)
+        depth = cam[..., 2:]
+        # (tangents of corners at or behind the image plane are meaningless; those cameras cast all)
+        tangents = cam[..., :2] / np.maximum(depth, 1e-9)
+        bounds = np.concatenate([depth.min(axis=1), tangents.min(axis=1), tangents.max(axis=1),
+                                 (relative * relative).sum(axis=2).max(axis=1, keepdims=True)], axis=1)
         count = 0
-        for k, (near, tx_lo, tx_hi, ty_lo, ty_hi, far) in enumerate(bounds.tolist()):
+        for k, (near, tx_lo, ty_lo, tx_hi, ty_hi, far2) in enumerate(bounds.tolist()):
             camera = self.cameras[k]
             if near > 1e-6:
                 # pixel (i, j) looks along tangents (u_j, v_i): see DepthCamera.ray_directions
@@ -144,7 +144,7 @@ class RayCaster:
             self._ray_buf[count:end] = rays
             mujoco.mj_multiRay(self.model, data, self._origins[k], dirs, RAY_GROUPS, 1, -1,
                                self._geomid_buf[count:end], self._dist_buf[count:end], None, len(rays),
-                               min(self.max_depth, far * (1 + 1e-9)))
+                               min(self.max_depth, math.sqrt(far2) * (1 + 1e-9)))
             count = end
         return count
 

@@ -47,3 +47,27 @@ def test_robot_occludes_the_object():
         env.step(target)
     covered = u.caster.point_cloud(u.data, np.random.default_rng(0)).hits
     assert covered < 0.8 * visible
+
+
+def _hit_points(caster, data):
+    rays, geomid, dist = caster.cast(data)
+    hit = caster._is_object[geomid]
+    points = caster._all_origins[rays[hit]] + caster._all_dirs[rays[hit]] * dist[hit][:, None]
+    return points.astype(np.float32)
+
+
+@pytest.mark.parametrize("num_points", [16, 4096])
+def test_cloud_resampling_keeps_every_hit_or_draws_distinct_ones(num_points):
+    """Fewer hits than N: every hit is in the cloud; more: N distinct hits, no repeats."""
+    env = gym.make("KITE/BottlePump-Gripper-v0", num_points=num_points)
+    obs, _ = env.reset(seed=5)
+    u = env.unwrapped
+    hits = _hit_points(u.caster, u.data)
+    cloud = obs["point_cloud"]
+    assert cloud.shape == (num_points, 3)
+    unique = np.unique(cloud, axis=0)
+    if num_points < len(hits):
+        assert len(unique) == num_points
+    else:
+        assert len(unique) == len(hits)
+    assert {tuple(p) for p in unique} <= {tuple(p) for p in hits}
