@@ -21,6 +21,7 @@ import numpy as np
 import kite_envs
 from kite_envs import embodiments
 from kite_envs.env import SUBSTEPS
+from kite_envs.sensing import RAY_GROUPS, RayCaster
 
 
 class StepRecorder:
@@ -58,6 +59,25 @@ class StepRecorder:
         return total
 
 
+def ray_casting_seconds(caster: RayCaster, model: mujoco.MjModel, data: mujoco.MjData) -> float:
+    """Seconds spent inside ``mj_multiRay`` for the rays the env's sensor casts in this state
+    (the sensor's C floor: what is left of the point cloud with no Python around it)."""
+    count = caster._cast_into_buffers(data)
+    rays = caster._ray_buf[:count]
+    total = 0.0
+    for k, origin in enumerate(caster._origins):
+        mine = rays[(rays >= caster._offsets[k]) & (rays < caster._offsets[k + 1])]
+        if mine.size == 0:
+            continue
+        dirs = np.ascontiguousarray(caster._all_dirs[mine]).reshape(-1)
+        geomid, dist = np.empty(mine.size, np.int32), np.empty(mine.size)
+        tic = time.perf_counter()
+        mujoco.mj_multiRay(model, data, origin, dirs, RAY_GROUPS, 1, -1, geomid, dist, None, mine.size,
+                           caster.max_depth)
+        total += time.perf_counter() - tic
+    return total
+
+
 def measure(env_id: str, episodes: int = 2, seed: int = 0, **env_kwargs: Any) -> dict[str, Any]:
     """Figures for one env id (``env_kwargs`` go to ``gym.make``)."""
     env = gym.make(env_id, **env_kwargs)
@@ -77,6 +97,13 @@ def measure(env_id: str, episodes: int = 2, seed: int = 0, **env_kwargs: Any) ->
     rng = np.random.default_rng(0)
     cloud = recorder.replay(lambda m, d: (mujoco.mj_fwdPosition(m, d), u.caster.point_cloud(d, rng))) - fwd
     contacts = recorder.replay(lambda m, d: (mujoco.mj_fwdPosition(m, d), u.contacts.extract(d))) - fwd
+    ray_time = [0.0]
+
+    def cast_rays(m: mujoco.MjModel, d: mujoco.MjData) -> None:
+        mujoco.mj_fwdPosition(m, d)
+        ray_time[0] += ray_casting_seconds(u.caster, m, d)
+
+    recorder.replay(cast_rays)
     env.close()
     per = lambda total: 1e3 * total / steps  # noqa: E731  (ms per step)
     other = step_time - physics - fwd - cloud - contacts
@@ -86,7 +113,10 @@ def measure(env_id: str, episodes: int = 2, seed: int = 0, **env_kwargs: Any) ->
         "raw_physics_steps_per_s": steps / physics,
         "ratio": physics / step_time,
         "ms_per_step": {"total": per(step_time), "physics": per(physics), "fwd_position": per(fwd),
-                        "point_cloud": per(cloud), "contacts": per(contacts), "python_other": per(other)},
+                        "point_cloud": per(cloud), "contacts": per(contacts), "python_other": per(other),
+                        "ray_casting_c": per(ray_time[0])},
+        # the ratio if every line of Python cost nothing: physics and the sensor's ray casting only
+        "ratio_ceiling_with_sensor": physics / (physics + fwd + ray_time[0]),
         "rays_per_step": int(sum(c.width * c.height for c in u.cameras)),
         "num_points": u.caster.num_points,
     }
@@ -101,13 +131,16 @@ def run(quick: bool = False) -> dict[str, dict[str, Any]]:
 def format_table(results: dict[str, dict[str, Any]]) -> str:
     rows = list(results.values())
     head = (f"{'env id':<34}{'env st/s':>9}{'raw st/s':>9}{'ratio':>7} | ms/step: {'phys':>6}{'fwd':>6}"
-            f"{'cloud':>7}{'cont':>6}{'other':>7}")
+            f"{'cloud':>7}{'cont':>6}{'other':>7} | {'rays':>5}{'ceil':>6}")
     lines = [head, "-" * len(head)]
     for r in rows:
         ms = r["ms_per_step"]
         lines.append(f"{r['env_id']:<34}{r['env_steps_per_s']:>9.0f}{r['raw_physics_steps_per_s']:>9.0f}"
                      f"{r['ratio']:>7.2f} |          {ms['physics']:>6.2f}{ms['fwd_position']:>6.2f}"
-                     f"{ms['point_cloud']:>7.2f}{ms['contacts']:>6.2f}{ms['python_other']:>7.2f}")
+                     f"{ms['point_cloud']:>7.2f}{ms['contacts']:>6.2f}{ms['python_other']:>7.2f} | "
+                     f"{ms['ray_casting_c']:>5.2f}{r['ratio_ceiling_with_sensor']:>6.2f}")
     lines.append(f"(expert episodes; {SUBSTEPS} physics steps per env step; point clouds on: "
-                 f"{rows[0]['rays_per_step']} rays -> {rows[0]['num_points']} points; ratio = env / raw physics)")
+                 f"{rows[0]['rays_per_step']} pixels -> {rows[0]['num_points']} points; ratio = env / raw physics;")
+    lines.append(" cloud includes rays = time inside mj_multiRay alone; ceil = phys / (phys + fwd + rays), the ratio "
+                 "if all Python were free)")
     return "\n".join(lines)

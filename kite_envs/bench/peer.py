@@ -73,7 +73,7 @@ def _ensure_venv() -> Path:
     if not python.exists():
         subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True, timeout=300)
         subprocess.run([str(python), "-m", "pip", "install", "-q", *PEER_REQUIREMENTS], check=True, timeout=900,
-                       stdout=subprocess.DEVNULL)
+                       capture_output=True, text=True)  # (pip's output reaches the report only on failure)
     return python
 
 
@@ -89,16 +89,22 @@ def ours(steps: int, substeps: int = 20) -> dict[str, Any]:
         if terminated or truncated:
             env.reset()
     raw = recorder.replay(lambda m, d: mujoco.mj_step(m, d, nstep=substeps))
+    fwd = recorder.replay(mujoco.mj_fwdPosition)
+    cloud_rng = np.random.default_rng(0)
+    cloud = recorder.replay(lambda m, d: (mujoco.mj_fwdPosition(m, d), u.caster.point_cloud(d, cloud_rng))) - fwd
     env.close()
     return {"env_steps_per_s": steps / recorder.step_seconds, "raw_physics_steps_per_s": steps / raw,
+            "point_cloud_ms": 1e3 * cloud / steps,
+            "env_steps_per_s_less_point_cloud": steps / (recorder.step_seconds - cloud),
             "timestep": u.model.opt.timestep, "substeps": substeps, "mujoco": mujoco.__version__,
             "numpy": np.__version__}
 
 
 def _median(runs: list[dict[str, Any]]) -> dict[str, Any]:
     out = dict(runs[0])
-    for key in ("env_steps_per_s", "raw_physics_steps_per_s"):
-        out[key] = float(np.median([r[key] for r in runs]))
+    for key in ("env_steps_per_s", "raw_physics_steps_per_s", "point_cloud_ms", "env_steps_per_s_less_point_cloud"):
+        if key in out:
+            out[key] = float(np.median([r[key] for r in runs]))
     return out
 
 
@@ -119,7 +125,11 @@ def run(quick: bool = False, rounds: int = 3) -> dict[str, Any]:
             return result
         our_runs.append(ours(steps, substeps=int(peer_runs[-1]["substeps"])))
     result["peer_figures"], result["our_figures"] = _median(peer_runs), _median(our_runs)
-    result["env_speed_ratio"] = result["our_figures"]["env_steps_per_s"] / result["peer_figures"]["env_steps_per_s"]
+    peer_speed = result["peer_figures"]["env_steps_per_s"]
+    result["env_speed_ratio"] = result["our_figures"]["env_steps_per_s"] / peer_speed
+    result["env_speed_ratio_less_point_cloud"] = result["our_figures"]["env_steps_per_s_less_point_cloud"] / peer_speed
+    result["raw_physics_ratio"] = (result["our_figures"]["raw_physics_steps_per_s"]
+                                   / result["peer_figures"]["raw_physics_steps_per_s"])
     return result
 
 
@@ -132,7 +142,11 @@ def format_table(r: dict[str, Any]) -> str:
         lines.append(f"{label:<32}{f['env_steps_per_s']:>10.0f}{f['raw_physics_steps_per_s']:>10.0f}"
                      f"{f['env_steps_per_s'] / f['raw_physics_steps_per_s']:>9.2f}  mujoco {f['mujoco']}, "
                      f"numpy {f['numpy']}")
+    ours_f = r["our_figures"]
     lines.append(f"ours / peer env steps/s: {r['env_speed_ratio']:.2f}x (timestep "
-                 f"{r['our_figures']['timestep']} s, {r['our_figures']['substeps']} substeps, random actions, "
-                 f"median of {r['rounds']} interleaved rounds)")
+                 f"{ours_f['timestep']} s, {ours_f['substeps']} substeps, random actions, "
+                 f"median of {r['rounds']} interleaved rounds); raw physics ours / peer {r['raw_physics_ratio']:.2f}x")
+    lines.append(f"our point cloud costs {ours_f['point_cloud_ms']:.2f} ms per step (replayed on the same states); "
+                 f"without it ours / peer would be {r['env_speed_ratio_less_point_cloud']:.2f}x (the peer has no "
+                 f"point cloud)")
     return "\n".join(lines)
