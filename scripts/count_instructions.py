@@ -1,0 +1,80 @@
+"""Instructions per env step, counted by valgrind (callgrind): a machine-independent cost.
+
+This project's machine is a shared VM whose speed drifts by +-30 % within an hour, so
+small before/after differences drown in timing noise. Instruction counts do not drift:
+the same code, inputs and libraries give the same count. For each env id this counts,
+over the same 100 control steps of fixed joint targets (no expert: its planning would
+be counted too),
+
+- a full ``env.step`` (point clouds on), and
+- bare ``mj_step(model, data, nstep=substeps)`` with the same targets on the same model,
+
+each as (count with 100 steps - count with 0 steps) / 100, and prints their ratio (the
+instruction-count analogue of ``kite-bench envs``' env / raw ratio; instructions are not
+time - Python runs fewer instructions per cycle than MuJoCo - but they move with it).
+
+    python scripts/count_instructions.py KITE/CubePick-Gripper-v0 KITE/KeyboardPress-Gripper-v0
+
+Needs ``valgrind`` on PATH (Debian: ``apt-get install valgrind``); about a minute per env id.
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+import shutil
+import subprocess
+import sys
+
+_DRIVER = r"""
+import sys
+import numpy as np, gymnasium as gym, mujoco, kite_envs
+env_id, mode, steps = sys.argv[1], sys.argv[2], int(sys.argv[3])
+env = gym.make(env_id)
+u = env.unwrapped
+env.reset(seed=0)
+rng = np.random.default_rng(0)
+low, high = u.action_space.low, u.action_space.high
+targets = [np.clip(u.home + rng.uniform(-0.03, 0.03, size=low.shape) * (high - low), low, high) for _ in range(100)]
+for k in range(3):  # warm up: first calls allocate
+    env.step(targets[k])
+n = len(low)
+for k in range(steps):
+    if mode == "env":
+        env.step(targets[k])
+    else:
+        u.data.ctrl[:n] = targets[k]
+        mujoco.mj_step(u.model, u.data, nstep=u.substeps)
+"""
+
+
+def _count(env_id: str, mode: str, steps: int) -> int:
+    out = subprocess.run(["valgrind", "--tool=callgrind", "--callgrind-out-file=/dev/null", sys.executable, "-c",
+                          _DRIVER, env_id, mode, str(steps)], capture_output=True, text=True, check=True)
+    match = re.search(r"Collected\s*:\s*(\d+)", out.stderr)
+    if match is None:
+        raise RuntimeError(f"no instruction count in valgrind's output:\n{out.stderr[-2000:]}")
+    return int(match.group(1))
+
+
+def per_step(env_id: str, mode: str, steps: int = 100) -> float:
+    """Instructions per control step for ``mode`` 'env' (env.step) or 'raw' (bare mj_step x substeps)."""
+    return (_count(env_id, mode, steps) - _count(env_id, mode, 0)) / steps
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("env_ids", nargs="+")
+    args = parser.parse_args(argv)
+    if shutil.which("valgrind") is None:
+        print("valgrind not found on PATH; install it (Debian: apt-get install valgrind)", file=sys.stderr)
+        return 2
+    print(f"{'env id':<36}{'env.step':>12}{'raw physics':>13}{'raw / env':>11}   (instructions per control step)")
+    for env_id in args.env_ids:
+        env_count, raw_count = per_step(env_id, "env"), per_step(env_id, "raw")
+        print(f"{env_id:<36}{env_count:>12,.0f}{raw_count:>13,.0f}{raw_count / env_count:>11.2f}", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
