@@ -108,8 +108,10 @@ def _median(runs: list[dict[str, Any]]) -> dict[str, Any]:
     return out
 
 
-def run(quick: bool = False, rounds: int = 3) -> dict[str, Any]:
-    """Medians over ``rounds`` interleaved rounds of peer and ours (this machine's speed drifts)."""
+def run(quick: bool = False, rounds: int | None = None) -> dict[str, Any]:
+    """Interleaved rounds of peer then ours; ratios are medians of the per-round ratios, so
+    the machine's drift between rounds cancels (it drifts by +-30 %)."""
+    rounds = rounds or (3 if quick else 5)
     steps = 200 if quick else 600
     result: dict[str, Any] = {"ours": OURS, "peer": PEER_ENV, "rounds": rounds}
     peer_runs, our_runs = [], []
@@ -125,11 +127,14 @@ def run(quick: bool = False, rounds: int = 3) -> dict[str, Any]:
             return result
         our_runs.append(ours(steps, substeps=int(peer_runs[-1]["substeps"])))
     result["peer_figures"], result["our_figures"] = _median(peer_runs), _median(our_runs)
-    peer_speed = result["peer_figures"]["env_steps_per_s"]
-    result["env_speed_ratio"] = result["our_figures"]["env_steps_per_s"] / peer_speed
-    result["env_speed_ratio_less_point_cloud"] = result["our_figures"]["env_steps_per_s_less_point_cloud"] / peer_speed
-    result["raw_physics_ratio"] = (result["our_figures"]["raw_physics_steps_per_s"]
-                                   / result["peer_figures"]["raw_physics_steps_per_s"])
+    def ratio(ours_key: str, peer_key: str) -> float:
+        return float(np.median([o[ours_key] / p[peer_key] for o, p in zip(our_runs, peer_runs)]))
+
+    result["env_speed_ratio"] = ratio("env_steps_per_s", "env_steps_per_s")
+    result["env_speed_ratio_less_point_cloud"] = ratio("env_steps_per_s_less_point_cloud", "env_steps_per_s")
+    result["raw_physics_ratio"] = ratio("raw_physics_steps_per_s", "raw_physics_steps_per_s")
+    result["env_speed_ratio_all_rounds"] = [o["env_steps_per_s"] / p["env_steps_per_s"]
+                                            for o, p in zip(our_runs, peer_runs)]
     return result
 
 
@@ -145,7 +150,9 @@ def format_table(r: dict[str, Any]) -> str:
     ours_f = r["our_figures"]
     lines.append(f"ours / peer env steps/s: {r['env_speed_ratio']:.2f}x (timestep "
                  f"{ours_f['timestep']} s, {ours_f['substeps']} substeps, random actions, "
-                 f"median of {r['rounds']} interleaved rounds); raw physics ours / peer {r['raw_physics_ratio']:.2f}x")
+                 f"median of {r['rounds']} interleaved rounds' ratios, each round "
+                 f"{', '.join(f'{x:.2f}' for x in r['env_speed_ratio_all_rounds'])}); "
+                 f"raw physics ours / peer {r['raw_physics_ratio']:.2f}x")
     lines.append(f"our point cloud costs {ours_f['point_cloud_ms']:.2f} ms per step (replayed on the same states); "
                  f"without it ours / peer would be {r['env_speed_ratio_less_point_cloud']:.2f}x (the peer has no "
                  f"point cloud)")

@@ -115,8 +115,10 @@ def _make_kite(env_id: str) -> Any:
     return lambda: gym.make(env_id, max_contacts=32)  # fixed-size info: vector envs stack it
 
 
-def run(quick: bool = False, env_id: str = ENV_ID, rounds: int = 3) -> dict[str, Any]:
-    """Medians over ``rounds`` interleaved rounds (this shared machine's speed drifts)."""
+def run(quick: bool = False, env_id: str = ENV_ID, rounds: int | None = None) -> dict[str, Any]:
+    """Interleaved rounds; speed-ups are medians of the per-round ratios, so the machine's
+    drift between rounds cancels (it drifts by +-30 %)."""
+    rounds = rounds or (3 if quick else 5)
     steps = 100 if quick else 300
     keys = ("single", "async", "independent", "stand_in_single", "stand_in_async")
     figures: dict[str, list[float]] = {k: [] for k in keys}
@@ -138,13 +140,17 @@ def run(quick: bool = False, env_id: str = ENV_ID, rounds: int = 3) -> dict[str,
         figures["stand_in_async"].append(_steps_per_s(vec, 2, steps))
         vec.close()
     med = {k: float(np.median(v)) for k, v in figures.items()}
+
+    def speedup(num: str, den: str) -> float:
+        return float(np.median(np.divide(figures[num], figures[den])))
+
     return {"env_id": env_id, "single_env_steps_per_s": med["single"],
-            "async_2_workers_steps_per_s": med["async"], "speedup": med["async"] / med["single"],
+            "async_2_workers_steps_per_s": med["async"], "speedup": speedup("async", "single"),
             "two_independent_processes_steps_per_s": med["independent"],
-            "machine_ceiling_speedup": med["independent"] / med["single"],
+            "machine_ceiling_speedup": speedup("independent", "single"),
             "stand_in_single_steps_per_s": med["stand_in_single"],
             "stand_in_async_2_workers_steps_per_s": med["stand_in_async"],
-            "lockstep_ceiling_speedup": med["stand_in_async"] / med["stand_in_single"],
+            "lockstep_ceiling_speedup": speedup("stand_in_async", "stand_in_single"),
             "straggler_factor": _straggler_factor(step_times),
             "steps_per_worker": steps, "rounds": rounds, "all_rounds": figures}
 
@@ -158,6 +164,6 @@ def format_table(result: dict[str, Any]) -> str:
         f"{result['lockstep_ceiling_speedup']:.2f}x (lock-step ceiling)",
         f"our step times vary (contacts, resets): the slower of two random steps is {result['straggler_factor']:.2f}x "
         f"the mean step, which a lock-step vector env waits for every step",
-        f"(random targets, {result['steps_per_worker']} steps per worker, median of {result['rounds']} "
-        f"interleaved rounds)",
+        f"(random targets, {result['steps_per_worker']} steps per worker; medians of {result['rounds']} "
+        f"interleaved rounds' ratios)",
     ])
