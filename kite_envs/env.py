@@ -226,11 +226,11 @@ class KiteEnv(gym.Env):
     def step(self, action):
         action = self._check_action(action)
         previous = self._target
-        step = np.minimum(np.maximum(action - previous, -self.max_delta), self.max_delta)
-        target = previous + step
+        delta = np.minimum(np.maximum(action - previous, -self.max_delta), self.max_delta)
+        target = previous + delta
         warnings_before = self._warning_count()
         n = len(target)
-        ramp = previous + self._ramp * step  # (chunks, n): the servo targets of each chunk
+        ramp = previous + self._ramp * delta  # (chunks, n): the servo targets of each chunk
         for ctrl, nstep in zip(ramp, self._chunks):
             self._ctrl[:n] = ctrl
             mujoco.mj_step(self.model, self.data, nstep=nstep)
