@@ -9,7 +9,9 @@ Two references are measured in the same run:
 - the lock-step ceiling: ``AsyncVectorEnv`` over a stand-in env whose ``step`` does a
   fixed amount of MuJoCo work calibrated to cost what one of our steps costs, with a
   one-number observation and an empty ``info``. Its speed-up is what gymnasium's
-  lock-step workers allow on this machine for a step of this cost, whatever the env.
+  lock-step workers allow on this machine for a step of this cost, whatever the env;
+  the same stand-in returning a real observation and ``info`` of our env says what our
+  payload (a 512-point cloud, contact arrays, task state) costs through the pipes.
 
 Each step waits for the slower worker, so steps of varying cost lose more: the
 section also reports E[max of two step times] / E[step time] from the single env's steps.
@@ -33,27 +35,51 @@ _BUSY_XML = """<mujoco><option timestep="0.002"/><worldbody>
 
 
 class StandInEnv(gym.Env):
-    """An env whose step is ``physics_steps`` steps of a falling box: same-cost work,
-    negligible observation and info (the lock-step reference)."""
+    """An env whose step is ``physics_steps`` steps of a falling box: same-cost work with
+    a one-number observation and an empty info (the lock-step reference), or, given
+    ``payload`` = (observation space, observation, info), copies of that observation and
+    info every step (what our env's payload adds through the vector env's pipes)."""
 
-    observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(1,), dtype=np.float64)
-
-    def __init__(self, physics_steps: int, num_actions: int) -> None:
+    def __init__(self, physics_steps: int, num_actions: int, payload: tuple[Any, Any, dict] | None = None) -> None:
         self.physics_steps = physics_steps
         self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(num_actions,), dtype=np.float32)
+        self.observation_space = (payload[0] if payload else
+                                  gym.spaces.Box(-np.inf, np.inf, shape=(1,), dtype=np.float64))
+        self._payload = payload
         self._model = mujoco.MjModel.from_xml_string(_BUSY_XML)
         self._data = mujoco.MjData(self._model)
+
+    def _output(self) -> tuple[Any, dict]:
+        if self._payload is None:
+            return self._data.qpos[2:3].copy(), {}
+        _, observation, info = self._payload
+        return {k: v.copy() for k, v in observation.items()}, {k: _copy(v) for k, v in info.items()}
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
         mujoco.mj_resetData(self._model, self._data)
-        return self._data.qpos[2:3].copy(), {}
+        return self._output()
 
     def step(self, action):
         mujoco.mj_step(self._model, self._data, nstep=self.physics_steps)
         if self._data.qpos[2] < 0.1:  # settled: drop it again so contacts keep the work steady
             mujoco.mj_resetData(self._model, self._data)
-        return self._data.qpos[2:3].copy(), 0.0, False, False, {}
+        observation, info = self._output()
+        return observation, 0.0, False, False, info
+
+
+def _copy(value: Any) -> Any:
+    return value.copy() if isinstance(value, np.ndarray) else value
+
+
+def _payload_of(env_id: str) -> tuple[Any, Any, dict]:
+    """(observation space, one observation, one info) of a real step of ``env_id``."""
+    env = gym.make(env_id, max_contacts=32)
+    env.reset(seed=0)
+    observation, _, _, _, info = env.step(env.action_space.sample())
+    space = env.observation_space
+    env.close()
+    return space, observation, info
 
 
 def _stand_in_steps_for(seconds: float, num_actions: int) -> int:
@@ -69,8 +95,8 @@ def _stand_in_steps_for(seconds: float, num_actions: int) -> int:
     return max(1, round(guess * seconds / measured))
 
 
-def _make_stand_in(physics_steps: int, num_actions: int) -> Any:
-    return lambda: gym.wrappers.TimeLimit(StandInEnv(physics_steps, num_actions), 100)
+def _make_stand_in(physics_steps: int, num_actions: int, payload: tuple[Any, Any, dict] | None = None) -> Any:
+    return lambda: gym.wrappers.TimeLimit(StandInEnv(physics_steps, num_actions, payload), 100)
 
 
 def _steps_per_s(env: Any, batch: int, steps: int, seed: int = 0, step_times: list[float] | None = None) -> float:
@@ -120,10 +146,12 @@ def run(quick: bool = False, env_id: str = ENV_ID, rounds: int | None = None) ->
     drift between rounds cancels (it drifts by +-30 %)."""
     rounds = rounds or (3 if quick else 5)
     steps = 100 if quick else 300
-    keys = ("single", "async", "independent", "stand_in_single", "stand_in_async")
+    keys = ("single", "async", "independent", "stand_in_single", "stand_in_async", "payload_single",
+            "payload_async")
     figures: dict[str, list[float]] = {k: [] for k in keys}
     make = _make_kite(env_id)
     step_times: list[float] = []
+    payload = _payload_of(env_id)
     for _ in range(rounds):
         single = make()
         figures["single"].append(_steps_per_s(single, 1, steps, step_times=step_times))
@@ -133,12 +161,13 @@ def run(quick: bool = False, env_id: str = ENV_ID, rounds: int | None = None) ->
         figures["async"].append(_steps_per_s(vec, 2, steps))
         vec.close()
         figures["independent"].append(_independent_processes(env_id, steps))
-        stand_in = _make_stand_in(_stand_in_steps_for(1.0 / figures["single"][-1], num_actions), num_actions)
-        alone = stand_in()
-        figures["stand_in_single"].append(_steps_per_s(alone, 1, steps))
-        vec = gym.vector.AsyncVectorEnv([stand_in] * 2)
-        figures["stand_in_async"].append(_steps_per_s(vec, 2, steps))
-        vec.close()
+        physics_steps = _stand_in_steps_for(1.0 / figures["single"][-1], num_actions)
+        for key, fn in (("stand_in", _make_stand_in(physics_steps, num_actions)),
+                        ("payload", _make_stand_in(physics_steps, num_actions, payload))):
+            figures[f"{key}_single"].append(_steps_per_s(fn(), 1, steps))
+            vec = gym.vector.AsyncVectorEnv([fn] * 2)
+            figures[f"{key}_async"].append(_steps_per_s(vec, 2, steps))
+            vec.close()
     med = {k: float(np.median(v)) for k, v in figures.items()}
 
     def speedup(num: str, den: str) -> float:
@@ -151,6 +180,7 @@ def run(quick: bool = False, env_id: str = ENV_ID, rounds: int | None = None) ->
             "stand_in_single_steps_per_s": med["stand_in_single"],
             "stand_in_async_2_workers_steps_per_s": med["stand_in_async"],
             "lockstep_ceiling_speedup": speedup("stand_in_async", "stand_in_single"),
+            "lockstep_with_our_payload_speedup": speedup("payload_async", "payload_single"),
             "straggler_factor": _straggler_factor(step_times),
             "steps_per_worker": steps, "rounds": rounds, "all_rounds": figures}
 
@@ -161,7 +191,8 @@ def format_table(result: dict[str, Any]) -> str:
         f"{result['async_2_workers_steps_per_s']:.0f} steps/s -> {result['speedup']:.2f}x",
         f"references: two independent processes {result['machine_ceiling_speedup']:.2f}x (machine ceiling); "
         f"AsyncVectorEnv x2 of a same-cost stand-in env ({result['stand_in_single_steps_per_s']:.0f} steps/s alone) "
-        f"{result['lockstep_ceiling_speedup']:.2f}x (lock-step ceiling)",
+        f"{result['lockstep_ceiling_speedup']:.2f}x (lock-step ceiling); the same stand-in returning our observation "
+        f"and info {result['lockstep_with_our_payload_speedup']:.2f}x",
         f"our step times vary (contacts, resets): the slower of two random steps is {result['straggler_factor']:.2f}x "
         f"the mean step, which a lock-step vector env waits for every step",
         f"(random targets, {result['steps_per_worker']} steps per worker; medians of {result['rounds']} "
