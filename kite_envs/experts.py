@@ -386,6 +386,16 @@ def press_plan(embodiment: Embodiment, goal: PressGoal) -> list[Waypoint]:
 
 
 _VERIFIED: dict[tuple[Embodiment, str, tuple[float, ...]], PinchGrasp] = {}
+
+
+def clear_plan_caches() -> None:
+    """Forget every cached posture, grasp search and verified grasp, so the next expert
+    plans as in a fresh process (benchmarks of the first plan need this)."""
+    hand_postures.cache_clear()
+    pinch_candidates.cache_clear()
+    _VERIFIED.clear()
+
+
 PLANNING_SEED = 2**31 - 1  # sandbox episodes only; evaluation seeds never reach it
 
 

@@ -114,9 +114,9 @@ class RayCaster:
         corners = data.geom_xpos[self._object_geoms][:, None] + self._local_corners @ rot.transpose(0, 2, 1)
         return corners.reshape(-1, 3)
 
-    def _cast_into_buffers(self, data: mujoco.MjData) -> int:
-        """Casts the rays that can reach an object (see the module docstring); fills the
-        first ``count`` entries of the ray / geom id / distance buffers, returns ``count``."""
+    def ray_plan(self, data: mujoco.MjData) -> list[tuple[int, np.ndarray, np.ndarray, float]]:
+        """What the sensor casts in this state (see the module docstring): per camera with
+        rays, (camera index, flat ray directions (3 * R,), global ray indices (R,), cut-off m)."""
         relative = self._object_corners(data)[None] - self._origin_stack[:, None]  # (C, G * 8, 3)
         cam = relative @ self._frame_stack_t  # camera coordinates: right, up, forward
         depth = cam[..., 2:]
@@ -124,7 +124,7 @@ class RayCaster:
         tangents = cam[..., :2] / np.maximum(depth, 1e-9)
         bounds = np.concatenate([depth.min(axis=1), tangents.min(axis=1), tangents.max(axis=1),
                                  (relative * relative).sum(axis=2).max(axis=1, keepdims=True)], axis=1)
-        count = 0
+        plan = []
         for k, (near, tx_lo, ty_lo, tx_hi, ty_hi, far2) in enumerate(bounds.tolist()):
             camera = self.cameras[k]
             if near > 1e-6:
@@ -140,11 +140,18 @@ class RayCaster:
                 rays = self._index_grids[k][row0:row1 + 1, col0:col1 + 1].reshape(-1)
             else:  # a corner at or behind the camera's image plane: cast every pixel
                 dirs, rays = self._dirs[k].reshape(-1), self._index_grids[k].reshape(-1)
+            plan.append((k, dirs, rays, min(self.max_depth, math.sqrt(far2) * (1 + 1e-9))))
+        return plan
+
+    def _cast_into_buffers(self, data: mujoco.MjData) -> int:
+        """Casts :meth:`ray_plan`; fills the first ``count`` entries of the ray / geom id /
+        distance buffers and returns ``count``."""
+        count = 0
+        for k, dirs, rays, cutoff in self.ray_plan(data):
             end = count + len(rays)
             self._ray_buf[count:end] = rays
             mujoco.mj_multiRay(self.model, data, self._origins[k], dirs, RAY_GROUPS, 1, -1,
-                               self._geomid_buf[count:end], self._dist_buf[count:end], None, len(rays),
-                               min(self.max_depth, math.sqrt(far2) * (1 + 1e-9)))
+                               self._geomid_buf[count:end], self._dist_buf[count:end], None, len(rays), cutoff)
             count = end
         return count
 

@@ -1,8 +1,9 @@
 """Instructions per env step, counted by valgrind (callgrind): a machine-independent cost.
 
-This project's machine is a shared VM whose speed drifts by +-30 % within an hour, so
+This project's machine is a shared VM whose speed drifts by 30 % or more within an hour, so
 small before/after differences drown in timing noise. Instruction counts do not drift:
-the same code, inputs and libraries give the same count. For each env id this counts,
+the same code, inputs and libraries give the same count to about 1 % (Python's hash
+randomisation changes what start-up and imports execute). For each env id this counts,
 over the same 100 control steps of fixed joint targets (no expert: its planning would
 be counted too),
 

@@ -60,20 +60,14 @@ class StepRecorder:
 
 
 def ray_casting_seconds(caster: RayCaster, model: mujoco.MjModel, data: mujoco.MjData) -> float:
-    """Seconds spent inside ``mj_multiRay`` for the rays the env's sensor casts in this state
-    (the sensor's C floor: what is left of the point cloud with no Python around it)."""
-    count = caster._cast_into_buffers(data)
-    rays = caster._ray_buf[:count]
+    """Seconds spent inside ``mj_multiRay`` for exactly the calls the env's sensor makes in
+    this state (the sensor's C floor: what is left of the point cloud with no Python around it)."""
     total = 0.0
-    for k, origin in enumerate(caster._origins):
-        mine = rays[(rays >= caster._offsets[k]) & (rays < caster._offsets[k + 1])]
-        if mine.size == 0:
-            continue
-        dirs = np.ascontiguousarray(caster._all_dirs[mine]).reshape(-1)
-        geomid, dist = np.empty(mine.size, np.int32), np.empty(mine.size)
+    for k, dirs, rays, cutoff in caster.ray_plan(data):
+        geomid, dist = np.empty(len(rays), np.int32), np.empty(len(rays))
         tic = time.perf_counter()
-        mujoco.mj_multiRay(model, data, origin, dirs, RAY_GROUPS, 1, -1, geomid, dist, None, mine.size,
-                           caster.max_depth)
+        mujoco.mj_multiRay(model, data, caster._origins[k], dirs, RAY_GROUPS, 1, -1, geomid, dist, None, len(rays),
+                           cutoff)
         total += time.perf_counter() - tic
     return total
 

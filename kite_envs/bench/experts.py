@@ -50,9 +50,7 @@ def evaluate(env_id: str, episodes: int, first_seed: int = 0, progress: bool = T
 def run(quick: bool = False, episodes: int | None = None) -> list[dict[str, Any]]:
     episodes = episodes or (10 if quick else 100)
     # start cold, as a fresh process does (earlier sections may have planned already)
-    expert_module.pinch_candidates.cache_clear()
-    expert_module.hand_postures.cache_clear()
-    expert_module._VERIFIED.clear()
+    expert_module.clear_plan_caches()
     ids = [f"KITE/{t}-{e}-v0" for t in kite_envs.TASKS for e in embodiments.names()]
     return [evaluate(i, episodes) for i in ids]
 

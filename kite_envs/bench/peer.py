@@ -110,7 +110,7 @@ def _median(runs: list[dict[str, Any]]) -> dict[str, Any]:
 
 def run(quick: bool = False, rounds: int | None = None) -> dict[str, Any]:
     """Interleaved rounds of peer then ours; ratios are medians of the per-round ratios, so
-    the machine's drift between rounds cancels (it drifts by +-30 %)."""
+    the machine's drift between rounds cancels (it drifts by 30 % or more)."""
     rounds = rounds or (3 if quick else 5)
     steps = 200 if quick else 600
     result: dict[str, Any] = {"ours": OURS, "peer": PEER_ENV, "rounds": rounds}

@@ -2,7 +2,7 @@
 
 The same random joint targets (uniform within the limits, a fixed generator) drive
 both; figures are environment steps per second summed over workers, and the ratio.
-Two references are measured in the same run:
+References measured in the same run:
 
 - the machine's ceiling: two independent processes, each stepping one env, started
   together (no synchronisation at all);
@@ -143,7 +143,7 @@ def _make_kite(env_id: str) -> Any:
 
 def run(quick: bool = False, env_id: str = ENV_ID, rounds: int | None = None) -> dict[str, Any]:
     """Interleaved rounds; speed-ups are medians of the per-round ratios, so the machine's
-    drift between rounds cancels (it drifts by +-30 %)."""
+    drift between rounds cancels (it drifts by 30 % or more)."""
     rounds = rounds or (3 if quick else 5)
     steps = 100 if quick else 300
     keys = ("single", "async", "independent", "stand_in_single", "stand_in_async", "payload_single",
