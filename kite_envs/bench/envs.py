@@ -59,17 +59,20 @@ class StepRecorder:
         return total
 
 
-def ray_casting_seconds(caster: RayCaster, model: mujoco.MjModel, data: mujoco.MjData) -> float:
-    """Seconds spent inside ``mj_multiRay`` for exactly the calls the env's sensor makes in
-    this state (the sensor's C floor: what is left of the point cloud with no Python around it)."""
-    total = 0.0
+def ray_casting_seconds(caster: RayCaster, model: mujoco.MjModel, data: mujoco.MjData) -> tuple[float, int, int]:
+    """(seconds spent inside ``mj_multiRay``, rays cast, rays whose first hit is an object)
+    for exactly the calls the env's sensor makes in this state: the sensor's C floor,
+    what is left of the point cloud with no Python around it."""
+    total, cast, hits = 0.0, 0, 0
     for k, dirs, rays, cutoff in caster.ray_plan(data):
         geomid, dist = np.empty(len(rays), np.int32), np.empty(len(rays))
         tic = time.perf_counter()
         mujoco.mj_multiRay(model, data, caster._origins[k], dirs, RAY_GROUPS, 1, -1, geomid, dist, None, len(rays),
                            cutoff)
         total += time.perf_counter() - tic
-    return total
+        cast += len(rays)
+        hits += int(caster._is_object[geomid].sum())
+    return total, cast, hits
 
 
 def measure(env_id: str, episodes: int = 2, seed: int = 0, **env_kwargs: Any) -> dict[str, Any]:
@@ -91,11 +94,14 @@ def measure(env_id: str, episodes: int = 2, seed: int = 0, **env_kwargs: Any) ->
     rng = np.random.default_rng(0)
     cloud = recorder.replay(lambda m, d: (mujoco.mj_fwdPosition(m, d), u.caster.point_cloud(d, rng))) - fwd
     contacts = recorder.replay(lambda m, d: (mujoco.mj_fwdPosition(m, d), u.contacts.extract(d))) - fwd
-    ray_time = [0.0]
+    ray_time, rays_cast, object_hits = [0.0], [0], [0]
 
     def cast_rays(m: mujoco.MjModel, d: mujoco.MjData) -> None:
         mujoco.mj_fwdPosition(m, d)
-        ray_time[0] += ray_casting_seconds(u.caster, m, d)
+        seconds, cast, hits = ray_casting_seconds(u.caster, m, d)
+        ray_time[0] += seconds
+        rays_cast[0] += cast
+        object_hits[0] += hits
 
     recorder.replay(cast_rays)
     env.close()
@@ -112,6 +118,8 @@ def measure(env_id: str, episodes: int = 2, seed: int = 0, **env_kwargs: Any) ->
         # the ratio if every line of Python cost nothing: physics and the sensor's ray casting only
         "ratio_ceiling_with_sensor": physics / (physics + fwd + ray_time[0]),
         "rays_per_step": int(sum(c.width * c.height for c in u.cameras)),
+        "rays_cast_per_step": rays_cast[0] / steps,  # after the sensor's culling (see kite_envs.sensing)
+        "object_hits_per_step": object_hits[0] / steps,
         "num_points": u.caster.num_points,
     }
 
@@ -125,16 +133,18 @@ def run(quick: bool = False) -> dict[str, dict[str, Any]]:
 def format_table(results: dict[str, dict[str, Any]]) -> str:
     rows = list(results.values())
     head = (f"{'env id':<34}{'env st/s':>9}{'raw st/s':>9}{'ratio':>7} | ms/step: {'phys':>6}{'fwd':>6}"
-            f"{'cloud':>7}{'cont':>6}{'other':>7} | {'rays':>5}{'ceil':>6}")
+            f"{'cloud':>7}{'cont':>6}{'other':>7} | {'rays':>5}{'cast':>6}{'hits':>5}{'ceil':>6}")
     lines = [head, "-" * len(head)]
     for r in rows:
         ms = r["ms_per_step"]
         lines.append(f"{r['env_id']:<34}{r['env_steps_per_s']:>9.0f}{r['raw_physics_steps_per_s']:>9.0f}"
                      f"{r['ratio']:>7.2f} |          {ms['physics']:>6.2f}{ms['fwd_position']:>6.2f}"
                      f"{ms['point_cloud']:>7.2f}{ms['contacts']:>6.2f}{ms['python_other']:>7.2f} | "
-                     f"{ms['ray_casting_c']:>5.2f}{r['ratio_ceiling_with_sensor']:>6.2f}")
+                     f"{ms['ray_casting_c']:>5.2f}{r['rays_cast_per_step']:>6.0f}{r['object_hits_per_step']:>5.0f}"
+                     f"{r['ratio_ceiling_with_sensor']:>6.2f}")
     lines.append(f"(expert episodes; {SUBSTEPS} physics steps per env step; point clouds on: "
                  f"{rows[0]['rays_per_step']} pixels -> {rows[0]['num_points']} points; ratio = env / raw physics;")
-    lines.append(" cloud includes rays = time inside mj_multiRay alone; ceil = phys / (phys + fwd + rays), the ratio "
-                 "if all Python were free)")
+    lines.append(" cloud includes rays = time inside mj_multiRay alone, for the cast rays per step (after culling) "
+                 "of which hits reach an object;")
+    lines.append(" ceil = phys / (phys + fwd + rays), the ratio if all Python were free)")
     return "\n".join(lines)

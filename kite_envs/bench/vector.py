@@ -6,15 +6,23 @@ References measured in the same run:
 
 - the machine's ceiling: two independent processes, each stepping one env, started
   together (no synchronisation at all);
-- the lock-step ceiling: ``AsyncVectorEnv`` over a stand-in env whose ``step`` does a
-  fixed amount of MuJoCo work calibrated to cost what one of our steps costs, with a
-  one-number observation and an empty ``info``. Its speed-up is what gymnasium's
-  lock-step workers allow on this machine for a step of this cost, whatever the env;
-  the same stand-in returning a real observation and ``info`` of our env says what our
-  payload (a 512-point cloud, contact arrays, task state) costs through the pipes.
+- our scene's bare physics in lock-step: ``AsyncVectorEnv`` over an env that only
+  writes the targets to the servos and runs ``mj_step`` x substeps on our compiled
+  scene (no sensor, no contacts, no task code, empty ``info``). Nothing our env's
+  Python does can make it scale better than its own physics does;
+- a falling-box stand-in whose ``step`` does MuJoCo work calibrated to cost what one of
+  our steps costs, with a one-number observation and an empty ``info``: what gymnasium's
+  lock-step workers allow for a step of this cost and a small working set; the same
+  stand-in returning a real observation and ``info`` of our env says what our payload
+  (a 512-point cloud, contact arrays, task state) costs through the pipes.
 
 Each step waits for the slower worker, so steps of varying cost lose more: the
 section also reports E[max of two step times] / E[step time] from the single env's steps.
+
+A last figure separates the workers' own speed from the cost of keeping them in step:
+the mean time of ``step`` inside the workers over its mean time in a lone env (1.0 if
+two lock-step workers cost nothing but pipes and waiting), for ours, the bare physics
+and the falling box.
 """
 
 from __future__ import annotations
@@ -27,6 +35,8 @@ from typing import Any
 import gymnasium as gym
 import mujoco
 import numpy as np
+
+from kite_envs.env import SUBSTEPS
 
 ENV_ID = "KITE/CubePick-WujiHand-v0"
 _BUSY_XML = """<mujoco><option timestep="0.002"/><worldbody>
@@ -68,6 +78,68 @@ class StandInEnv(gym.Env):
         return observation, 0.0, False, False, info
 
 
+class PhysicsOnlyEnv(gym.Env):
+    """Our scene's physics and nothing else: the compiled model of ``env_id`` after
+    ``reset(seed=0)``; each step writes the action to the servos and runs bare
+    ``mj_step`` x substeps (no sensor, no contacts, no task, one-number observation,
+    empty info); ``reset`` restores the starting state."""
+
+    def __init__(self, env_id: str) -> None:
+        self._env = gym.make(env_id)
+        self._env.reset(seed=0)
+        u = self._env.unwrapped
+        self._model, self._data, self._substeps = u.model, u.data, u.substeps
+        self._num_joints = u.embodiment.num_joints
+        self._start = np.empty(mujoco.mj_stateSize(self._model, _INTEGRATION))
+        mujoco.mj_getState(self._model, self._data, self._start, _INTEGRATION)
+        self.action_space = self._env.action_space
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(1,), dtype=np.float64)
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        mujoco.mj_setState(self._model, self._data, self._start, _INTEGRATION)
+        return self._data.qpos[:1].copy(), {}
+
+    def step(self, action):
+        self._data.ctrl[: self._num_joints] = action
+        mujoco.mj_step(self._model, self._data, nstep=self._substeps)
+        return self._data.qpos[:1].copy(), 0.0, False, False, {}
+
+    def close(self) -> None:
+        self._env.close()
+
+
+_INTEGRATION = mujoco.mjtState.mjSTATE_INTEGRATION  # (warm start and controls too: exact replays)
+
+
+def _make_physics_only(env_id: str) -> Any:
+    return lambda: StepTimer(gym.wrappers.TimeLimit(PhysicsOnlyEnv(env_id), 100))
+
+
+class StepTimer(gym.Wrapper):
+    """Sums the seconds spent in the wrapped env's ``step`` (read from vector-env workers
+    with ``vector_env.call("step_seconds")``)."""
+
+    def __init__(self, env: gym.Env) -> None:
+        super().__init__(env)
+        self.step_seconds = 0.0
+        self.step_calls = 0
+
+    def step(self, action):
+        tic = time.perf_counter()
+        result = self.env.step(action)
+        self.step_seconds += time.perf_counter() - tic
+        self.step_calls += 1
+        return result
+
+
+def _mean_step_seconds(timers: Any) -> float:
+    """Mean seconds per ``step`` over one ``StepTimer`` or all of a vector env's workers."""
+    if isinstance(timers, StepTimer):
+        return timers.step_seconds / timers.step_calls
+    return sum(timers.call("step_seconds")) / sum(timers.call("step_calls"))
+
+
 def _copy(value: Any) -> Any:
     return value.copy() if isinstance(value, np.ndarray) else value
 
@@ -96,7 +168,7 @@ def _stand_in_steps_for(seconds: float, num_actions: int) -> int:
 
 
 def _make_stand_in(physics_steps: int, num_actions: int, payload: tuple[Any, Any, dict] | None = None) -> Any:
-    return lambda: gym.wrappers.TimeLimit(StandInEnv(physics_steps, num_actions, payload), 100)
+    return lambda: StepTimer(gym.wrappers.TimeLimit(StandInEnv(physics_steps, num_actions, payload), 100))
 
 
 def _steps_per_s(env: Any, batch: int, steps: int, seed: int = 0, step_times: list[float] | None = None) -> float:
@@ -138,7 +210,21 @@ def _independent_processes(env_id: str, steps: int, count: int = 2) -> float:
 
 
 def _make_kite(env_id: str) -> Any:
-    return lambda: gym.make(env_id, max_contacts=32)  # fixed-size info: vector envs stack it
+    return lambda: StepTimer(gym.make(env_id, max_contacts=32))  # fixed-size info: vector envs stack it
+
+
+def _lockstep(make: Any, steps: int, step_times: list[float] | None = None) -> tuple[float, float, float]:
+    """(steps/s of one env, steps/s of ``AsyncVectorEnv`` x2, the workers' mean ``step``
+    time over the lone env's) for a ``StepTimer``-wrapped env factory."""
+    lone = make()
+    single = _steps_per_s(lone, 1, steps, step_times=step_times)
+    alone = _mean_step_seconds(lone)
+    lone.close()
+    vec = gym.vector.AsyncVectorEnv([make] * 2)
+    both = _steps_per_s(vec, 2, steps)
+    slowdown = _mean_step_seconds(vec) / alone
+    vec.close()
+    return single, both, slowdown
 
 
 def run(quick: bool = False, env_id: str = ENV_ID, rounds: int | None = None) -> dict[str, Any]:
@@ -146,28 +232,23 @@ def run(quick: bool = False, env_id: str = ENV_ID, rounds: int | None = None) ->
     drift between rounds cancels (it drifts by 30 % or more)."""
     rounds = rounds or (3 if quick else 5)
     steps = 100 if quick else 300
-    keys = ("single", "async", "independent", "stand_in_single", "stand_in_async", "payload_single",
-            "payload_async")
-    figures: dict[str, list[float]] = {k: [] for k in keys}
+    figures: dict[str, list[float]] = {}
+
+    def record(key: str, values: tuple[float, ...]) -> None:
+        for name, value in zip(("single", "async", "worker_slowdown"), values):
+            figures.setdefault(f"{key}_{name}" if key != "kite" else name, []).append(value)
+
     make = _make_kite(env_id)
+    num_actions = gym.spec(env_id).make().action_space.shape[0]
     step_times: list[float] = []
     payload = _payload_of(env_id)
     for _ in range(rounds):
-        single = make()
-        figures["single"].append(_steps_per_s(single, 1, steps, step_times=step_times))
-        num_actions = single.action_space.shape[0]
-        single.close()
-        vec = gym.vector.AsyncVectorEnv([make] * 2)
-        figures["async"].append(_steps_per_s(vec, 2, steps))
-        vec.close()
-        figures["independent"].append(_independent_processes(env_id, steps))
+        record("kite", _lockstep(make, steps, step_times))
+        figures.setdefault("independent", []).append(_independent_processes(env_id, steps))
+        record("physics", _lockstep(_make_physics_only(env_id), steps))
         physics_steps = _stand_in_steps_for(1.0 / figures["single"][-1], num_actions)
-        for key, fn in (("stand_in", _make_stand_in(physics_steps, num_actions)),
-                        ("payload", _make_stand_in(physics_steps, num_actions, payload))):
-            figures[f"{key}_single"].append(_steps_per_s(fn(), 1, steps))
-            vec = gym.vector.AsyncVectorEnv([fn] * 2)
-            figures[f"{key}_async"].append(_steps_per_s(vec, 2, steps))
-            vec.close()
+        record("stand_in", _lockstep(_make_stand_in(physics_steps, num_actions), steps))
+        record("payload", _lockstep(_make_stand_in(physics_steps, num_actions, payload), steps))
     med = {k: float(np.median(v)) for k, v in figures.items()}
 
     def speedup(num: str, den: str) -> float:
@@ -177,11 +258,16 @@ def run(quick: bool = False, env_id: str = ENV_ID, rounds: int | None = None) ->
             "async_2_workers_steps_per_s": med["async"], "speedup": speedup("async", "single"),
             "two_independent_processes_steps_per_s": med["independent"],
             "machine_ceiling_speedup": speedup("independent", "single"),
+            "physics_only_single_steps_per_s": med["physics_single"],
+            "physics_only_lockstep_speedup": speedup("physics_async", "physics_single"),
             "stand_in_single_steps_per_s": med["stand_in_single"],
             "stand_in_async_2_workers_steps_per_s": med["stand_in_async"],
             "lockstep_ceiling_speedup": speedup("stand_in_async", "stand_in_single"),
             "lockstep_with_our_payload_speedup": speedup("payload_async", "payload_single"),
             "straggler_factor": _straggler_factor(step_times),
+            "worker_step_slowdown": med["worker_slowdown"],
+            "physics_only_worker_step_slowdown": med["physics_worker_slowdown"],
+            "stand_in_worker_step_slowdown": med["stand_in_worker_slowdown"],
             "steps_per_worker": steps, "rounds": rounds, "all_rounds": figures}
 
 
@@ -190,11 +276,18 @@ def format_table(result: dict[str, Any]) -> str:
         f"{result['env_id']}: 1 env {result['single_env_steps_per_s']:.0f} steps/s; AsyncVectorEnv x2 "
         f"{result['async_2_workers_steps_per_s']:.0f} steps/s -> {result['speedup']:.2f}x",
         f"references: two independent processes {result['machine_ceiling_speedup']:.2f}x (machine ceiling); "
-        f"AsyncVectorEnv x2 of a same-cost stand-in env ({result['stand_in_single_steps_per_s']:.0f} steps/s alone) "
+        f"AsyncVectorEnv x2 of our scene's bare physics "
+        f"({result['physics_only_single_steps_per_s']:.0f} steps/s alone: "
+        f"mj_step x {SUBSTEPS}, no sensor, no Python) {result['physics_only_lockstep_speedup']:.2f}x; "
+        f"of a same-cost stand-in env (a falling box) ({result['stand_in_single_steps_per_s']:.0f} steps/s alone) "
         f"{result['lockstep_ceiling_speedup']:.2f}x (lock-step ceiling); the same stand-in returning our observation "
         f"and info {result['lockstep_with_our_payload_speedup']:.2f}x",
         f"our step times vary (contacts, resets): the slower of two random steps is {result['straggler_factor']:.2f}x "
         f"the mean step, which a lock-step vector env waits for every step",
+        f"inside the workers, env.step itself (MuJoCo's C included) takes {result['worker_step_slowdown']:.2f}x "
+        f"its time in a lone env; bare physics {result['physics_only_worker_step_slowdown']:.2f}x; the falling box "
+        f"{result['stand_in_worker_step_slowdown']:.2f}x",
         f"(random targets, {result['steps_per_worker']} steps per worker; medians of {result['rounds']} "
         f"interleaved rounds' ratios)",
     ])
+

@@ -1,0 +1,63 @@
+"""kite-bench's contract: the JSON layout users and scripts read, and references that
+measure what they say. (No timing is asserted: speeds are the benchmark's output.)"""
+
+from __future__ import annotations
+
+import json
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+import pytest
+
+from kite_envs.bench import cli, envs, vector
+
+ENV_IDS = ["KITE/CubePick-Gripper-v0", "KITE/KeyboardPress-Gripper-v0"]
+
+
+def test_json_has_per_env_speeds_and_reference(tmp_path, monkeypatch):
+    # the full section measures all 15 ids; two are enough to check the layout
+    monkeypatch.setitem(cli.SECTIONS, "envs",
+                        (lambda quick: {i: envs.measure(i, episodes=1) for i in ENV_IDS}, envs.format_table))
+    out = tmp_path / "out.json"
+    assert cli.main(["envs", "--quick", "--json", str(out)]) == 0
+    result = json.loads(out.read_text())
+    assert result["quick"] is True and result["machine"]["python"]
+    assert sorted(result["envs"]) == sorted(ENV_IDS)
+    for figures in result["envs"].values():
+        assert figures["env_steps_per_s"] > 0 and figures["raw_physics_steps_per_s"] > 0
+        assert figures["ratio"] == pytest.approx(figures["env_steps_per_s"] / figures["raw_physics_steps_per_s"])
+        # the culled rays are a subset of the pixels, the object hits a subset of those
+        assert 0 < figures["object_hits_per_step"] <= figures["rays_cast_per_step"] <= figures["rays_per_step"]
+        assert 0 < figures["ratio_ceiling_with_sensor"] < 1
+
+
+def test_unknown_section_lists_the_valid_ones(capsys):
+    with pytest.raises(SystemExit):
+        cli.main(["physics"])
+    err = capsys.readouterr().err
+    assert "invalid choice: 'physics'" in err and "envs" in err and "vector" in err
+
+
+def test_physics_only_reference_steps_exactly_our_scene():
+    """The vector section's bare-physics reference runs the env's own compiled scene from
+    its reset state: the same targets give the same states as mj_step on that model."""
+    reference = vector.PhysicsOnlyEnv("KITE/CubePick-Gripper-v0")
+    env = gym.make("KITE/CubePick-Gripper-v0")
+    env.reset(seed=0)
+    u = env.unwrapped
+    data = mujoco.MjData(u.model)
+    spec = mujoco.mjtState.mjSTATE_INTEGRATION
+    state = np.empty(mujoco.mj_stateSize(u.model, spec))
+    mujoco.mj_getState(u.model, u.data, state, spec)
+    mujoco.mj_setState(u.model, data, state, spec)
+    reference.reset()
+    target = u.home + 0.02
+    for _ in range(3):
+        reference.step(target)
+        data.ctrl[: len(target)] = target
+        mujoco.mj_step(u.model, data, nstep=u.substeps)
+    np.testing.assert_array_equal(reference._data.qpos, data.qpos)
+    assert not np.array_equal(data.qpos, state[1:1 + u.model.nq])  # the targets moved the robot
+    reference.reset()
+    np.testing.assert_array_equal(reference._data.qpos, state[1:1 + u.model.nq])  # reset restores the start
