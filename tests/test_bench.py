@@ -4,6 +4,7 @@ measure what they say. (No timing is asserted: speeds are the benchmark's output
 from __future__ import annotations
 
 import json
+import sys
 
 import gymnasium as gym
 import mujoco
@@ -61,3 +62,17 @@ def test_physics_only_reference_steps_exactly_our_scene():
     assert not np.array_equal(data.qpos, state[1:1 + u.model.nq])  # the targets moved the robot
     reference.reset()
     np.testing.assert_array_equal(reference._data.qpos, state[1:1 + u.model.nq])  # reset restores the start
+
+
+def test_scaling_plot_is_written_or_skipped_with_the_reason(tmp_path, monkeypatch):
+    from kite_envs.bench import scaling
+
+    out = {"num_points": [{"num_points": 64, "ms_per_step": 1.0, "cloud_ms": 0.3}],
+           "num_cameras": [{"num_cameras": 1, "ms_per_step": 1.0, "cloud_ms": 0.2}],
+           "dof": [{"embodiment": "Gripper", "dof": 7, "ms_per_step": 0.7, "cloud_ms": 0.2}]}
+    path = tmp_path / "scaling.png"
+    assert scaling.write_plot(out, str(path)) == str(path)
+    assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    monkeypatch.setitem(sys.modules, "matplotlib", None)  # as if not installed
+    assert "needs matplotlib" in scaling.write_plot(out, str(tmp_path / "other.png"))
+    assert not (tmp_path / "other.png").exists()

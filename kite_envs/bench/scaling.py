@@ -1,7 +1,8 @@
 """How the cost of one env step grows with cloud size N, camera count and embodiment DoF.
 
-Each point: ms per ``env.step`` under random joint targets (fixed generator; best of three
-identical runs), and the point cloud's share of it. Writes a PNG plot (``--plot``, needs matplotlib).
+Each point: ms per ``env.step`` under random joint targets (fixed generator; the best of
+5 interleaved rounds, 3 with ``--quick``), and the point cloud's share of it. Writes a PNG
+plot (``docs/images/bench_scaling.png``; needs matplotlib).
 """
 
 from __future__ import annotations
@@ -15,49 +16,68 @@ import numpy as np
 from kite_envs import embodiments
 
 
-def _ms_per_step(env_id: str, steps: int, repeats: int = 3, **kwargs: Any) -> tuple[float, float]:
-    """(ms per env.step, ms per point cloud), the best of ``repeats`` identical runs (the
-    physics is the same every run, so the spread is the machine's)."""
-    env = gym.make(env_id, **kwargs)
-    u = env.unwrapped
-    low, high = env.action_space.low, env.action_space.high
-    actions = np.random.default_rng(0).uniform(low, high, size=(steps, len(low))).astype(np.float32)
-    totals, clouds = [], []
-    for _ in range(repeats):
+class _Point:
+    """One measured configuration: an env and the fixed random targets that drive it."""
+
+    def __init__(self, env_id: str, steps: int, **kwargs: Any) -> None:
+        self.env = gym.make(env_id, **kwargs)
+        low, high = self.env.action_space.low, self.env.action_space.high
+        self.actions = np.random.default_rng(0).uniform(low, high, size=(steps, len(low))).astype(np.float32)
+        self.totals: list[float] = []
+        self.clouds: list[float] = []
+
+    def time_once(self) -> None:
+        """One timed run: ms per env.step over the targets, then ms per point cloud."""
+        env, u, steps = self.env, self.env.unwrapped, len(self.actions)
         env.reset(seed=0)
         start = time.perf_counter()
-        for a in actions:
+        for a in self.actions:
             _, _, terminated, truncated, _ = env.step(a)
             if terminated or truncated:
                 env.reset(seed=0)
-        totals.append((time.perf_counter() - start) / steps * 1e3)
+        self.totals.append((time.perf_counter() - start) / steps * 1e3)
         cloud_rng = np.random.default_rng(1)
         start = time.perf_counter()
         for _ in range(steps):
             u.caster.point_cloud(u.data, cloud_rng)
-        clouds.append((time.perf_counter() - start) / steps * 1e3)
-    env.close()
-    return min(totals), min(clouds)
+        self.clouds.append((time.perf_counter() - start) / steps * 1e3)
 
 
 def run(quick: bool = False, plot: str | None = "docs/images/bench_scaling.png") -> dict[str, list[dict[str, Any]]]:
-    steps = 40 if quick else 150
+    """Every point is timed once per round, rounds interleaved (the physics is the same
+    every round, so the spread is the machine's, and its drift falls on all points alike);
+    each point keeps its best round."""
+    steps, rounds = (40, 3) if quick else (150, 5)
     base = "KITE/KeyboardPress-WujiHand-v0"
-    out: dict[str, list[dict[str, Any]]] = {"num_points": [], "num_cameras": [], "dof": []}
-    for n in (64, 256, 512, 1024, 2048, 4096):
-        total, cloud = _ms_per_step(base, steps, num_points=n)
-        out["num_points"].append({"num_points": n, "ms_per_step": total, "cloud_ms": cloud})
-    for c in (1, 2, 3, 4):
-        total, cloud = _ms_per_step(base, steps, num_cameras=c)
-        out["num_cameras"].append({"num_cameras": c, "ms_per_step": total, "cloud_ms": cloud})
-    for name in embodiments.names():
-        dof = embodiments.load(name).num_joints
-        total, cloud = _ms_per_step(f"KITE/KeyboardPress-{name}-v0", steps)
-        out["dof"].append({"embodiment": name, "dof": dof, "ms_per_step": total, "cloud_ms": cloud})
+    points: dict[str, list[tuple[dict[str, Any], _Point]]] = {
+        "num_points": [({"num_points": n}, _Point(base, steps, num_points=n))
+                       for n in (64, 256, 512, 1024, 2048, 4096)],
+        "num_cameras": [({"num_cameras": c}, _Point(base, steps, num_cameras=c)) for c in (1, 2, 3, 4)],
+        "dof": [({"embodiment": name, "dof": embodiments.load(name).num_joints},
+                 _Point(f"KITE/KeyboardPress-{name}-v0", steps)) for name in embodiments.names()],
+    }
+    for _ in range(rounds):
+        for series in points.values():
+            for _, point in series:
+                point.time_once()
+    out: dict[str, list[dict[str, Any]]] = {
+        key: [{**label, "ms_per_step": min(point.totals), "cloud_ms": min(point.clouds)} for label, point in series]
+        for key, series in points.items()}
+    for series in points.values():
+        for _, point in series:
+            point.env.close()
     if plot:
-        _plot(out, plot)
-        out["plot"] = plot  # type: ignore[assignment]
+        out["plot"] = write_plot(out, plot)  # type: ignore[assignment]
     return out
+
+
+def write_plot(out: dict[str, list[dict[str, Any]]], path: str) -> str:
+    """Writes the PNG; returns its path, or why it was skipped (matplotlib is optional)."""
+    try:
+        _plot(out, path)
+    except ImportError:
+        return 'skipped: the plot needs matplotlib (pip install -e ".[render]")'
+    return path
 
 
 def _plot(out: dict[str, list[dict[str, Any]]], path: str) -> None:
@@ -83,7 +103,8 @@ def _plot(out: dict[str, list[dict[str, Any]]], path: str) -> None:
         ax.grid(alpha=0.3)
     axes[0].set_ylabel("ms per step")
     axes[0].legend()
-    fig.suptitle("Cost of one env step (KeyboardPress, random targets, best of 3; kite-bench scaling)", fontsize=10)
+    fig.suptitle("Cost of one env step (KeyboardPress, random targets, best of 5 interleaved rounds; "
+                 "kite-bench scaling)", fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
