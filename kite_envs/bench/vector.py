@@ -4,8 +4,9 @@ The same random joint targets (uniform within the limits, a fixed generator) dri
 both; figures are environment steps per second summed over workers, and the ratio.
 References measured in the same run:
 
-- the machine's ceiling: two independent processes, each stepping one env, started
-  together (no synchronisation at all);
+- the machine's ceiling: two independent processes, each stepping one env, released
+  together once both have built their env and never synchronised after that (all their
+  steps over the time from the first start to the last end);
 - our scene's bare physics in lock-step: ``AsyncVectorEnv`` over an env that only
   writes the targets to the servos and runs ``mj_step`` x substeps on our compiled
   scene (no sensor, no contacts, no task code, empty ``info``). Nothing our env's
@@ -171,20 +172,27 @@ def _make_stand_in(physics_steps: int, num_actions: int, payload: tuple[Any, Any
     return lambda: StepTimer(gym.wrappers.TimeLimit(StandInEnv(physics_steps, num_actions, payload), 100))
 
 
-def _steps_per_s(env: Any, batch: int, steps: int, seed: int = 0, step_times: list[float] | None = None) -> float:
+def _steps_per_s(env: Any, batch: int, steps: int, seed: int = 0, step_times: list[float] | None = None,
+                 window: list[float] | None = None) -> float:
     """Env steps per second (summed over a vector env's sub-envs) under uniform random
-    targets; ``step_times`` collects the seconds of each call when given."""
+    targets; ``step_times`` collects the seconds of each call, ``window`` the
+    ``time.monotonic()`` start and end of the timed loop (comparable across processes)."""
     rng = np.random.default_rng(seed)
     space = env.single_action_space if batch > 1 else env.action_space
     env.reset(seed=seed)
     actions = rng.uniform(space.low, space.high, size=(steps, batch, space.shape[0])).astype(np.float32)
+    if window is not None:
+        window.append(time.monotonic())
     start = time.perf_counter()
     for k in range(steps):
         tic = time.perf_counter()
         env.step(actions[k] if batch > 1 else actions[k, 0])  # vector envs reset finished sub-envs themselves
         if step_times is not None:
             step_times.append(time.perf_counter() - tic)
-    return batch * steps / (time.perf_counter() - start)
+    elapsed = time.perf_counter() - start
+    if window is not None:
+        window.append(time.monotonic())
+    return batch * steps / elapsed
 
 
 def _straggler_factor(step_times: list[float], pairs: int = 20000) -> float:
@@ -199,14 +207,28 @@ _SOLO = """
 import sys, gymnasium as gym, kite_envs
 from kite_envs.bench.vector import _steps_per_s
 env = gym.make(sys.argv[1], max_contacts=32)
-print(_steps_per_s(env, 1, int(sys.argv[2])))
+print("ready", flush=True)
+sys.stdin.readline()  # the parent starts every process at once
+window = []
+_steps_per_s(env, 1, int(sys.argv[2]), window=window)
+print(*window)
 """
 
 
 def _independent_processes(env_id: str, steps: int, count: int = 2) -> float:
-    procs = [subprocess.Popen([sys.executable, "-c", _SOLO, env_id, str(steps)], stdout=subprocess.PIPE, text=True)
-             for _ in range(count)]
-    return sum(float(p.communicate(timeout=600)[0].split()[-1]) for p in procs)
+    """Steps per second of ``count`` processes stepping one env each, released together
+    once all have built their env: all steps over the time from the first process's start
+    to the last one's end."""
+    procs = [subprocess.Popen([sys.executable, "-c", _SOLO, env_id, str(steps)], stdin=subprocess.PIPE,
+                              stdout=subprocess.PIPE, text=True) for _ in range(count)]
+    for p in procs:
+        if p.stdout.readline().strip() != "ready":
+            raise RuntimeError(f"independent-process reference failed to start (exit code {p.wait()})")
+    for p in procs:
+        p.stdin.write("go\n")
+        p.stdin.flush()
+    windows = [[float(x) for x in p.communicate(timeout=600)[0].split()[-2:]] for p in procs]
+    return count * steps / (max(end for _, end in windows) - min(start for start, _ in windows))
 
 
 def _make_kite(env_id: str) -> Any:
@@ -230,7 +252,7 @@ def _lockstep(make: Any, steps: int, step_times: list[float] | None = None) -> t
 def run(quick: bool = False, env_id: str = ENV_ID, rounds: int | None = None) -> dict[str, Any]:
     """Interleaved rounds; speed-ups are medians of the per-round ratios, so the machine's
     drift between rounds cancels (it drifts by 30 % or more)."""
-    rounds = rounds or (3 if quick else 5)
+    rounds = rounds or (3 if quick else 9)
     steps = 100 if quick else 300
     figures: dict[str, list[float]] = {}
 
