@@ -77,9 +77,17 @@ class RayCaster:
         self._grids = [d.reshape(c.height, c.width, 3) for c, d in zip(cameras, self._dirs)]
         self._index_grids = [np.arange(self._offsets[k], self._offsets[k + 1]).reshape(c.height, c.width)
                              for k, c in enumerate(cameras)]  # global ray index of each pixel
-        self._origin_stack = np.stack(self._origins)
-        self._frame_stack_t = np.stack([c.frame().T for c in cameras])
-        self._half_extents = [c.half_extent() for c in cameras]
+        # One product maps world points into every camera's frame. Rows: every camera's forward
+        # vector, then every right vector, then every up vector (3C, 3); minus the origins
+        # expressed in those frames.
+        frames = np.stack([c.frame() for c in cameras])  # (C, 3, 3): right, up, forward rows
+        self._frames = np.ascontiguousarray(frames[:, [2, 0, 1]].transpose(1, 0, 2).reshape(-1, 3))
+        self._origins_in_frames = np.einsum("kcj,cj->kc", self._frames.reshape(3, -1, 3),
+                                            np.stack(self._origins))[..., None]  # (3, C, 1)
+        self._pixel_params = [(c.width, c.height, *c.half_extent()) for c in cameras]
+        # per step: depth, x and y tangents, squared distance of every object corner, per camera
+        self._corner_buf = np.empty((4, len(cameras), 8 * len(self._object_geoms)))
+        self._last_rects: list[tuple | None] = [None] * len(cameras)  # (rectangle, dirs, rays) cast last
         self._is_object = np.zeros(model.ngeom + 1, dtype=bool)  # index -1 (miss) -> last entry, False
         self._is_object[self._object_geoms] = True
         self.set_features(feature_geoms)
@@ -117,27 +125,34 @@ class RayCaster:
     def ray_plan(self, data: mujoco.MjData) -> list[tuple[int, np.ndarray, np.ndarray, float]]:
         """What the sensor casts in this state (see the module docstring): per camera with
         rays, (camera index, flat ray directions (3 * R,), global ray indices (R,), cut-off m)."""
-        relative = self._object_corners(data)[None] - self._origin_stack[:, None]  # (C, G * 8, 3)
-        cam = relative @ self._frame_stack_t  # camera coordinates: right, up, forward
-        depth = cam[..., 2:]
+        buf = self._corner_buf  # (4, C, P); rows 0-2 first hold forward, right, up coordinates
+        coords = buf[:3]
+        np.matmul(self._frames, self._object_corners(data).T, out=coords.reshape(-1, buf.shape[2]))
+        coords -= self._origins_in_frames
+        np.einsum("kcp,kcp->cp", coords, coords, out=buf[3])  # squared distance
+        coords[1:] /= np.maximum(coords[0], 1e-9)  # right, up -> tangents
         # (tangents of corners at or behind the image plane are meaningless; those cameras cast all)
-        tangents = cam[..., :2] / np.maximum(depth, 1e-9)
-        bounds = np.concatenate([depth.min(axis=1), tangents.min(axis=1), tangents.max(axis=1),
-                                 (relative * relative).sum(axis=2).max(axis=1, keepdims=True)], axis=1)
+        low = buf[:3].min(axis=2).T.tolist()  # per camera: nearest depth, lowest x and y tangents
+        high = buf[1:].max(axis=2).T.tolist()  # per camera: highest x and y tangents, farthest distance^2
         plan = []
-        for k, (near, tx_lo, ty_lo, tx_hi, ty_hi, far2) in enumerate(bounds.tolist()):
-            camera = self.cameras[k]
+        for k, ((near, tx_lo, ty_lo), (tx_hi, ty_hi, far2)) in enumerate(zip(low, high)):
             if near > 1e-6:
                 # pixel (i, j) looks along tangents (u_j, v_i): see DepthCamera.ray_directions
-                half_w, half_h = self._half_extents[k]
-                col0 = max(0, math.ceil((tx_lo / half_w + 1) * camera.width / 2 - 0.5 - 1e-6))
-                col1 = min(camera.width - 1, math.floor((tx_hi / half_w + 1) * camera.width / 2 - 0.5 + 1e-6))
-                row0 = max(0, math.ceil((1 - ty_hi / half_h) * camera.height / 2 - 0.5 - 1e-6))
-                row1 = min(camera.height - 1, math.floor((1 - ty_lo / half_h) * camera.height / 2 - 0.5 + 1e-6))
+                width, height, half_w, half_h = self._pixel_params[k]
+                rect = (max(0, math.ceil((1 - ty_hi / half_h) * height / 2 - 0.5 - 1e-6)),
+                        min(height - 1, math.floor((1 - ty_lo / half_h) * height / 2 - 0.5 + 1e-6)),
+                        max(0, math.ceil((tx_lo / half_w + 1) * width / 2 - 0.5 - 1e-6)),
+                        min(width - 1, math.floor((tx_hi / half_w + 1) * width / 2 - 0.5 + 1e-6)))
+                row0, row1, col0, col1 = rect
                 if col1 < col0 or row1 < row0:
                     continue
-                dirs = self._grids[k][row0:row1 + 1, col0:col1 + 1].reshape(-1)
-                rays = self._index_grids[k][row0:row1 + 1, col0:col1 + 1].reshape(-1)
+                last = self._last_rects[k]
+                if last is not None and last[0] == rect:  # objects that did not move: same pixels
+                    dirs, rays = last[1], last[2]
+                else:
+                    dirs = self._grids[k][row0:row1 + 1, col0:col1 + 1].reshape(-1)
+                    rays = self._index_grids[k][row0:row1 + 1, col0:col1 + 1].reshape(-1)
+                    self._last_rects[k] = (rect, dirs, rays)
             else:  # a corner at or behind the camera's image plane: cast every pixel
                 dirs, rays = self._dirs[k].reshape(-1), self._index_grids[k].reshape(-1)
             plan.append((k, dirs, rays, min(self.max_depth, math.sqrt(far2) * (1 + 1e-9))))
