@@ -1,11 +1,11 @@
 """Instructions per env step, counted by valgrind (callgrind): a machine-independent cost.
 
 This project's machine is a shared VM whose speed drifts by 30 % or more within an hour, so
-small before/after differences drown in timing noise. Instruction counts do not drift:
-the same code, inputs and libraries give the same count to about 1 % (Python's hash
-randomisation changes what start-up and imports execute). For each env id this counts,
-over the same 100 control steps of fixed joint targets (no expert: its planning would
-be counted too),
+small before/after differences drown in timing noise. Instruction counts do not drift.
+valgrind counts only inside the loop of control steps (the loop runs in ``functools.reduce``,
+and ``--toggle-collect`` follows that function), with a fixed ``PYTHONHASHSEED``: start-up and
+imports, whose count varies from run to run, stay out. For each env id this counts, over the
+same 100 control steps of fixed joint targets (no expert: its planning would be counted too),
 
 - a full ``env.step`` (point clouds on), and
 - bare ``mj_step(model, data, nstep=substeps)`` with the same targets on the same model,
@@ -15,6 +15,7 @@ instruction-count analogue of ``kite-bench envs``' env / raw ratio; instructions
 time - Python runs fewer instructions per cycle than MuJoCo - but they move with it).
 
     python scripts/count_instructions.py KITE/CubePick-Gripper-v0 KITE/KeyboardPress-Gripper-v0
+    python scripts/count_instructions.py --code <checkout of an older commit> KITE/CubePick-Gripper-v0
 
 Needs ``valgrind`` on PATH (Debian: ``apt-get install valgrind``); about a minute per env id.
 """
@@ -22,12 +23,15 @@ Needs ``valgrind`` on PATH (Debian: ``apt-get install valgrind``); about a minut
 from __future__ import annotations
 
 import argparse
+import os
 import re
 import shutil
 import subprocess
 import sys
+import tempfile
 
 _DRIVER = r"""
+import functools
 import sys
 import numpy as np, gymnasium as gym, mujoco, kite_envs
 env_id, mode, steps = sys.argv[1], sys.argv[2], int(sys.argv[3])
@@ -40,39 +44,64 @@ targets = [np.clip(u.home + rng.uniform(-0.03, 0.03, size=low.shape) * (high - l
 for k in range(3):  # warm up: first calls allocate
     env.step(targets[k])
 n = len(low)
-for k in range(steps):
+
+
+def control_step(_, k):
     if mode == "env":
         env.step(targets[k])
     else:
         u.data.ctrl[:n] = targets[k]
         mujoco.mj_step(u.model, u.data, nstep=u.substeps)
+
+
+# valgrind counts only inside functools.reduce (--toggle-collect): start-up and imports, whose
+# count varies from run to run, stay out of the figure
+functools.reduce(control_step, range(steps), None)
 """
 
 
-def _count(env_id: str, mode: str, steps: int) -> int:
-    out = subprocess.run(["valgrind", "--tool=callgrind", "--callgrind-out-file=/dev/null", sys.executable, "-c",
-                          _DRIVER, env_id, mode, str(steps)], capture_output=True, text=True, check=True)
+def _count(env_id: str, mode: str, steps: int, code: str | None = None) -> int:
+    environment = {**os.environ, "PYTHONHASHSEED": "0"}  # the same dict layouts every run
+    if code is not None:
+        environment["PYTHONPATH"] = os.path.abspath(code)
+    # run from an empty folder: `python -c` puts the working directory first on sys.path, so
+    # from a checkout it would import that checkout's kite_envs whatever PYTHONPATH says
+    with tempfile.TemporaryDirectory() as empty:
+        out = subprocess.run(["valgrind", "--tool=callgrind", "--callgrind-out-file=/dev/null",
+                              "--toggle-collect=functools_reduce", sys.executable, "-c", _DRIVER, env_id, mode,
+                              str(steps)], capture_output=True, text=True, check=True, env=environment, cwd=empty)
     match = re.search(r"Collected\s*:\s*(\d+)", out.stderr)
     if match is None:
         raise RuntimeError(f"no instruction count in valgrind's output:\n{out.stderr[-2000:]}")
     return int(match.group(1))
 
 
-def per_step(env_id: str, mode: str, steps: int = 100) -> float:
+def imported_from(code: str | None) -> str:
+    """Where the counted runs import ``kite_envs`` from."""
+    environment = {**os.environ, **({"PYTHONPATH": os.path.abspath(code)} if code else {})}
+    with tempfile.TemporaryDirectory() as empty:
+        return subprocess.run([sys.executable, "-c", "import kite_envs; print(kite_envs.__file__)"], env=environment,
+                              cwd=empty, capture_output=True, text=True, check=True).stdout.strip()
+
+
+def per_step(env_id: str, mode: str, steps: int = 100, code: str | None = None) -> float:
     """Instructions per control step for ``mode`` 'env' (env.step) or 'raw' (bare mj_step x substeps)."""
-    return (_count(env_id, mode, steps) - _count(env_id, mode, 0)) / steps
+    return (_count(env_id, mode, steps, code) - _count(env_id, mode, 0, code)) / steps
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("env_ids", nargs="+")
+    parser.add_argument("--code", metavar="DIR",
+                        help="a checkout whose kite_envs to count (default: the installed one)")
     args = parser.parse_args(argv)
     if shutil.which("valgrind") is None:
         print("valgrind not found on PATH; install it (Debian: apt-get install valgrind)", file=sys.stderr)
         return 2
+    print(f"kite_envs from {imported_from(args.code)}")
     print(f"{'env id':<36}{'env.step':>12}{'raw physics':>13}{'raw / env':>11}   (instructions per control step)")
     for env_id in args.env_ids:
-        env_count, raw_count = per_step(env_id, "env"), per_step(env_id, "raw")
+        env_count, raw_count = per_step(env_id, "env", code=args.code), per_step(env_id, "raw", code=args.code)
         print(f"{env_id:<36}{env_count:>12,.0f}{raw_count:>13,.0f}{raw_count / env_count:>11.2f}", flush=True)
     return 0
 

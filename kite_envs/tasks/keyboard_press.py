@@ -86,11 +86,12 @@ class KeyboardPress(Task):
     def evaluate(self, model: mujoco.MjModel, data: mujoco.MjData, contacts: ContactSet,
                  robot_bodies: np.ndarray) -> TaskStatus:
         press = self.press_fractions(data)
-        others = np.delete(press, self.target)
-        success = bool(press[self.target] >= SUCCESS_PRESS and others.max() < OTHER_LIMIT)
+        fractions = press.tolist()
+        target_press = fractions.pop(self.target)
+        others = max(fractions)  # the deepest of the other keys
+        success = target_press >= SUCCESS_PRESS and others < OTHER_LIMIT
         target_pos = data.xpos[self._keys[self.target]]
-        dense = (0.3 * reach(data, robot_bodies, target_pos) + 0.7 * min(1.0, press[self.target] / SUCCESS_PRESS)
-                 - float(others.max()))
+        dense = 0.3 * reach(data, robot_bodies, target_pos) + 0.7 * min(1.0, target_press / SUCCESS_PRESS) - others
         state = {"target_key": self.target, "key_press": press.copy(), "target_key_pos": target_pos.copy(),
                  "keyboard_pos": data.xpos[self._board].copy(), "keyboard_quat": data.xquat[self._board].copy()}
         return TaskStatus(success=success, failure=False, dense_reward=min(max(dense, 0.0), 1.0), state=state)
