@@ -10,14 +10,16 @@ same 100 control steps of fixed joint targets (no expert: its planning would be 
 - a full ``env.step`` (point clouds on), and
 - bare ``mj_step(model, data, nstep=substeps)`` with the same targets on the same model,
 
-each as (count with 100 steps - count with 0 steps) / 100, and prints their ratio (the
-instruction-count analogue of ``kite-bench envs``' env / raw ratio; instructions are not
-time - Python runs fewer instructions per cycle than MuJoCo - but they move with it).
+each per step, and their ratio (the instruction-count analogue of ``kite-bench envs``' env /
+raw ratio; instructions are not time - Python runs fewer instructions per cycle than MuJoCo -
+but they move with it). ``env.step`` is split into what runs inside ``mj_step``, inside
+``mj_multiRay`` (the sensor's ray casting) and the rest.
 
     python scripts/count_instructions.py KITE/CubePick-Gripper-v0 KITE/KeyboardPress-Gripper-v0
     python scripts/count_instructions.py --code <checkout of an older commit> KITE/CubePick-Gripper-v0
 
-Needs ``valgrind`` on PATH (Debian: ``apt-get install valgrind``); about a minute per env id.
+Needs ``valgrind`` and its ``callgrind_annotate`` on PATH (Debian: ``apt-get install valgrind``); about a
+minute per env id.
 """
 
 from __future__ import annotations
@@ -60,20 +62,32 @@ functools.reduce(control_step, range(steps), None)
 """
 
 
-def _count(env_id: str, mode: str, steps: int, code: str | None = None) -> int:
+_FUNCTIONS = ("mj_step", "mj_multiRay")  # called only by the loop: their inclusive counts split it
+
+
+def _count(env_id: str, mode: str, steps: int, code: str | None = None) -> dict[str, int]:
+    """Instructions inside the loop of ``steps`` control steps: ``total`` and the inclusive
+    counts of ``_FUNCTIONS``."""
     environment = {**os.environ, "PYTHONHASHSEED": "0"}  # the same dict layouts every run
     if code is not None:
         environment["PYTHONPATH"] = os.path.abspath(code)
     # run from an empty folder: `python -c` puts the working directory first on sys.path, so
     # from a checkout it would import that checkout's kite_envs whatever PYTHONPATH says
-    with tempfile.TemporaryDirectory() as empty:
-        out = subprocess.run(["valgrind", "--tool=callgrind", "--callgrind-out-file=/dev/null",
+    with tempfile.TemporaryDirectory() as folder:
+        profile = os.path.join(folder, "callgrind.out")
+        out = subprocess.run(["valgrind", "--tool=callgrind", f"--callgrind-out-file={profile}",
                               "--toggle-collect=functools_reduce", sys.executable, "-c", _DRIVER, env_id, mode,
-                              str(steps)], capture_output=True, text=True, check=True, env=environment, cwd=empty)
+                              str(steps)], capture_output=True, text=True, check=True, env=environment, cwd=folder)
+        annotated = subprocess.run(["callgrind_annotate", "--inclusive=yes", "--threshold=100", profile],
+                                   capture_output=True, text=True, check=True).stdout
     match = re.search(r"Collected\s*:\s*(\d+)", out.stderr)
     if match is None:
         raise RuntimeError(f"no instruction count in valgrind's output:\n{out.stderr[-2000:]}")
-    return int(match.group(1))
+    counts = {"total": int(match.group(1))}
+    for name in _FUNCTIONS:
+        found = re.search(rf"^\s*([\d,]+) \([^)]*\)\s+\S*:{name} \[", annotated, flags=re.M)
+        counts[name] = int(found.group(1).replace(",", "")) if found else 0
+    return counts
 
 
 def imported_from(code: str | None) -> str:
@@ -84,9 +98,10 @@ def imported_from(code: str | None) -> str:
                               cwd=empty, capture_output=True, text=True, check=True).stdout.strip()
 
 
-def per_step(env_id: str, mode: str, steps: int = 100, code: str | None = None) -> float:
-    """Instructions per control step for ``mode`` 'env' (env.step) or 'raw' (bare mj_step x substeps)."""
-    return (_count(env_id, mode, steps, code) - _count(env_id, mode, 0, code)) / steps
+def per_step(env_id: str, mode: str, steps: int = 100, code: str | None = None) -> dict[str, float]:
+    """Instructions per control step for ``mode`` 'env' (env.step) or 'raw' (bare mj_step x
+    substeps): ``total``, and of it inside ``mj_step`` and ``mj_multiRay``."""
+    return {k: v / steps for k, v in _count(env_id, mode, steps, code).items()}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -95,14 +110,20 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--code", metavar="DIR",
                         help="a checkout whose kite_envs to count (default: the installed one)")
     args = parser.parse_args(argv)
-    if shutil.which("valgrind") is None:
-        print("valgrind not found on PATH; install it (Debian: apt-get install valgrind)", file=sys.stderr)
+    missing = [tool for tool in ("valgrind", "callgrind_annotate") if shutil.which(tool) is None]
+    if missing:
+        print(f"{' and '.join(missing)} not found on PATH; install valgrind (Debian: apt-get install valgrind)",
+              file=sys.stderr)
         return 2
     print(f"kite_envs from {imported_from(args.code)}")
-    print(f"{'env id':<36}{'env.step':>12}{'raw physics':>13}{'raw / env':>11}   (instructions per control step)")
+    print(f"{'env id':<36}{'env.step':>12}{'mj_step':>12}{'multiRay':>10}{'rest':>10}{'raw physics':>13}"
+          f"{'raw / env':>11}   (instructions per control step)")
     for env_id in args.env_ids:
-        env_count, raw_count = per_step(env_id, "env", code=args.code), per_step(env_id, "raw", code=args.code)
-        print(f"{env_id:<36}{env_count:>12,.0f}{raw_count:>13,.0f}{raw_count / env_count:>11.2f}", flush=True)
+        env, raw = per_step(env_id, "env", code=args.code), per_step(env_id, "raw", code=args.code)
+        rest = env["total"] - env["mj_step"] - env["mj_multiRay"]
+        print(f"{env_id:<36}{env['total']:>12,.0f}{env['mj_step']:>12,.0f}{env['mj_multiRay']:>10,.0f}{rest:>10,.0f}"
+              f"{raw['total']:>13,.0f}{raw['total'] / env['total']:>11.2f}", flush=True)
+    print("(env.step split: inside mj_step, inside mj_multiRay, the rest: Python, NumPy, mj_fwdPosition, contacts)")
     return 0
 
 
