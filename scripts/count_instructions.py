@@ -65,9 +65,10 @@ functools.reduce(control_step, range(steps), None)
 _FUNCTIONS = ("mj_step", "mj_multiRay")  # called only by the loop: their inclusive counts split it
 
 
-def _count(env_id: str, mode: str, steps: int, code: str | None = None) -> dict[str, int]:
+def _count(env_id: str, mode: str, steps: int, code: str | None = None,
+           keep_in: str | None = None) -> dict[str, int]:
     """Instructions inside the loop of ``steps`` control steps: ``total`` and the inclusive
-    counts of ``_FUNCTIONS``."""
+    counts of ``_FUNCTIONS``; the callgrind profile is copied into folder ``keep_in`` if given."""
     environment = {**os.environ, "PYTHONHASHSEED": "0"}  # the same dict layouts every run
     if code is not None:
         environment["PYTHONPATH"] = os.path.abspath(code)
@@ -80,6 +81,9 @@ def _count(env_id: str, mode: str, steps: int, code: str | None = None) -> dict[
                               str(steps)], capture_output=True, text=True, check=True, env=environment, cwd=folder)
         annotated = subprocess.run(["callgrind_annotate", "--inclusive=yes", "--threshold=100", profile],
                                    capture_output=True, text=True, check=True).stdout
+        if keep_in is not None:
+            os.makedirs(keep_in, exist_ok=True)
+            shutil.copy(profile, os.path.join(keep_in, f"callgrind.{env_id.replace('/', '_')}.{mode}.out"))
     match = re.search(r"Collected\s*:\s*(\d+)", out.stderr)
     if match is None:
         raise RuntimeError(f"no instruction count in valgrind's output:\n{out.stderr[-2000:]}")
@@ -98,10 +102,11 @@ def imported_from(code: str | None) -> str:
                               cwd=empty, capture_output=True, text=True, check=True).stdout.strip()
 
 
-def per_step(env_id: str, mode: str, steps: int = 100, code: str | None = None) -> dict[str, float]:
+def per_step(env_id: str, mode: str, steps: int = 100, code: str | None = None,
+             keep_in: str | None = None) -> dict[str, float]:
     """Instructions per control step for ``mode`` 'env' (env.step) or 'raw' (bare mj_step x
     substeps): ``total``, and of it inside ``mj_step`` and ``mj_multiRay``."""
-    return {k: v / steps for k, v in _count(env_id, mode, steps, code).items()}
+    return {k: v / steps for k, v in _count(env_id, mode, steps, code, keep_in).items()}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -109,6 +114,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("env_ids", nargs="+")
     parser.add_argument("--code", metavar="DIR",
                         help="a checkout whose kite_envs to count (default: the installed one)")
+    parser.add_argument("--profiles", metavar="DIR",
+                        help="keep the callgrind profiles there (read them with callgrind_annotate)")
     args = parser.parse_args(argv)
     missing = [tool for tool in ("valgrind", "callgrind_annotate") if shutil.which(tool) is None]
     if missing:
@@ -119,7 +126,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{'env id':<36}{'env.step':>12}{'mj_step':>12}{'multiRay':>10}{'rest':>10}{'raw physics':>13}"
           f"{'raw / env':>11}   (instructions per control step)")
     for env_id in args.env_ids:
-        env, raw = per_step(env_id, "env", code=args.code), per_step(env_id, "raw", code=args.code)
+        env = per_step(env_id, "env", code=args.code, keep_in=args.profiles)
+        raw = per_step(env_id, "raw", code=args.code, keep_in=args.profiles)
         rest = env["total"] - env["mj_step"] - env["mj_multiRay"]
         print(f"{env_id:<36}{env['total']:>12,.0f}{env['mj_step']:>12,.0f}{env['mj_multiRay']:>10,.0f}{rest:>10,.0f}"
               f"{raw['total']:>13,.0f}{raw['total'] / env['total']:>11.2f}", flush=True)
