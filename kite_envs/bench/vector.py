@@ -302,8 +302,8 @@ def format_table(result: dict[str, Any]) -> str:
         f"({result['physics_only_single_steps_per_s']:.0f} steps/s alone: "
         f"mj_step x {SUBSTEPS}, no sensor, no Python) {result['physics_only_lockstep_speedup']:.2f}x; "
         f"of a same-cost stand-in env (a falling box) ({result['stand_in_single_steps_per_s']:.0f} steps/s alone) "
-        f"{result['lockstep_ceiling_speedup']:.2f}x (lock-step ceiling); the same stand-in returning our observation "
-        f"and info {result['lockstep_with_our_payload_speedup']:.2f}x",
+        f"{result['lockstep_ceiling_speedup']:.2f}x (lock-step, small working set); the same stand-in returning our "
+        f"observation and info {result['lockstep_with_our_payload_speedup']:.2f}x",
         f"our step times vary (contacts, resets): the slower of two random steps is {result['straggler_factor']:.2f}x "
         f"the mean step, which a lock-step vector env waits for every step",
         f"inside the workers, env.step itself (MuJoCo's C included) takes {result['worker_step_slowdown']:.2f}x "
