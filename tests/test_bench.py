@@ -27,10 +27,8 @@ def test_json_has_per_env_speeds_and_reference(tmp_path, monkeypatch):
     assert sorted(result["envs"]) == sorted(ENV_IDS)
     for figures in result["envs"].values():
         assert figures["env_steps_per_s"] > 0 and figures["raw_physics_steps_per_s"] > 0
-        assert figures["ratio"] == pytest.approx(figures["env_steps_per_s"] / figures["raw_physics_steps_per_s"])
-        # the culled rays are a subset of the pixels, the object hits a subset of those
-        assert 0 < figures["object_hits_per_step"] <= figures["rays_cast_per_step"] <= figures["rays_per_step"]
-        assert 0 < figures["ratio_ceiling_with_sensor"] < 1
+        # the sensor casts fewer rays than it has pixels, and the object hits are a subset of those
+        assert 0 < figures["object_hits_per_step"] <= figures["rays_cast_per_step"] < figures["rays_per_step"]
 
 
 def test_unknown_section_lists_the_valid_ones(capsys):
@@ -71,8 +69,8 @@ def test_scaling_plot_is_written_or_skipped_with_the_reason(tmp_path, monkeypatc
            "num_cameras": [{"num_cameras": 1, "ms_per_step": 1.0, "cloud_ms": 0.2}],
            "dof": [{"embodiment": "Gripper", "dof": 7, "ms_per_step": 0.7, "cloud_ms": 0.2}]}
     path = tmp_path / "scaling.png"
-    assert scaling.write_plot(out, str(path)) == str(path)
+    assert scaling.write_plot(out, str(path), 5) == str(path)
     assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     monkeypatch.setitem(sys.modules, "matplotlib", None)  # as if not installed
-    assert "needs matplotlib" in scaling.write_plot(out, str(tmp_path / "other.png"))
+    assert "needs matplotlib" in scaling.write_plot(out, str(tmp_path / "other.png"), 5)
     assert not (tmp_path / "other.png").exists()

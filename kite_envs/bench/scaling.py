@@ -67,20 +67,20 @@ def run(quick: bool = False, plot: str | None = "docs/images/bench_scaling.png")
         for _, point in series:
             point.env.close()
     if plot:
-        out["plot"] = write_plot(out, plot)  # type: ignore[assignment]
+        out["plot"] = write_plot(out, plot, rounds)  # type: ignore[assignment]
     return out
 
 
-def write_plot(out: dict[str, list[dict[str, Any]]], path: str) -> str:
+def write_plot(out: dict[str, list[dict[str, Any]]], path: str, rounds: int) -> str:
     """Writes the PNG; returns its path, or why it was skipped (matplotlib is optional)."""
     try:
-        _plot(out, path)
+        _plot(out, path, rounds)
     except ImportError:
         return 'skipped: the plot needs matplotlib (pip install -e ".[render]")'
     return path
 
 
-def _plot(out: dict[str, list[dict[str, Any]]], path: str) -> None:
+def _plot(out: dict[str, list[dict[str, Any]]], path: str, rounds: int) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -103,7 +103,7 @@ def _plot(out: dict[str, list[dict[str, Any]]], path: str) -> None:
         ax.grid(alpha=0.3)
     axes[0].set_ylabel("ms per step")
     axes[0].legend()
-    fig.suptitle("Cost of one env step (KeyboardPress, random targets, best of 5 interleaved rounds; "
+    fig.suptitle(f"Cost of one env step (KeyboardPress, random targets, best of {rounds} interleaved rounds; "
                  "kite-bench scaling)", fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=110)

@@ -261,7 +261,9 @@ def run(quick: bool = False, env_id: str = ENV_ID, rounds: int | None = None) ->
             figures.setdefault(f"{key}_{name}" if key != "kite" else name, []).append(value)
 
     make = _make_kite(env_id)
-    num_actions = gym.spec(env_id).make().action_space.shape[0]
+    probe = gym.make(env_id)
+    num_actions = probe.action_space.shape[0]
+    probe.close()
     step_times: list[float] = []
     payload = _payload_of(env_id)
     for _ in range(rounds):
