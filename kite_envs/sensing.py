@@ -17,6 +17,15 @@ is the brute-force reference the tests compare against):
   collision shapes (groups 0, 3, 4, 5). The table and floor (group 2, ``SCENE_GROUP``)
   are skipped - they are never between a camera above the table and an object on it -
   and so are visual-only meshes (group 1), whose collision shapes stand in for them.
+
+The rays are cast against a :class:`RayScene`: copies of just those geoms, all in one
+body of a separate small model, posed from the scene's data each step. ``mj_multiRay``
+tests every ray against a bounding sphere of every body before it looks at that body's
+geoms; with one body instead of a robot's links it runs 15-45 % fewer instructions (most
+on the hands: ``scripts/count_instructions.py``), and finds the same hits at the same
+distances, bit for bit (the copies have the scene geoms' types, sizes and poses). A
+robot with mesh collision shapes is cast against the scene itself, because MuJoCo's
+compiler re-centres a mesh it is given again, so a copy would not be bit-exact.
 """
 
 from __future__ import annotations
@@ -30,7 +39,64 @@ import numpy as np
 from kite_envs.scene import SCENE_GROUP, DepthCamera
 
 RAY_GROUPS = np.array([1, 0, 0, 1, 1, 1], dtype=np.uint8)  # geom groups that block rays
+# geom types that a copy reproduces from type and size alone
+_COPYABLE_TYPES = [int(t) for t in (mujoco.mjtGeom.mjGEOM_SPHERE, mujoco.mjtGeom.mjGEOM_CAPSULE,
+                                    mujoco.mjtGeom.mjGEOM_ELLIPSOID, mujoco.mjtGeom.mjGEOM_CYLINDER,
+                                    mujoco.mjtGeom.mjGEOM_BOX)]
 _BOX_CORNERS = np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)], dtype=np.float64)
+
+
+class RayScene:
+    """What ``mj_multiRay`` is called on: the ray-blocking geoms of a scene.
+
+    Normally a separate model whose one body holds a copy of every geom in
+    ``RAY_GROUPS`` (same type, size and pose; visible, group 0), plus two invisible
+    geoms that stretch the body's bounding volume over every ray origin, so its
+    per-body test never rejects a ray. Ray-scene geom ids map back to scene geom ids
+    through :attr:`scene_geom` (index -1, a miss, maps to ``model.ngeom``). When a
+    blocking geom is a mesh (or a height field or SDF), the ray scene is the scene
+    model itself.
+
+    Args:
+        model: the scene model.
+        reach: every ray origin lies within this distance of the world origin (m).
+    """
+
+    def __init__(self, model: mujoco.MjModel, reach: float) -> None:
+        groups = np.clip(model.geom_group, 0, len(RAY_GROUPS) - 1)
+        alpha = model.geom_rgba[:, 3].copy()  # mj_ray skips geoms drawn fully transparent
+        has_material = model.geom_matid >= 0
+        alpha[has_material] = model.mat_rgba[model.geom_matid[has_material], 3]
+        self.blocking = np.flatnonzero(RAY_GROUPS[groups].astype(bool) & (alpha > 0))
+        if not np.isin(model.geom_type[self.blocking], _COPYABLE_TYPES).all():  # meshes, height fields, SDFs
+            self.model, self.data, self.groups = model, None, RAY_GROUPS
+            self.scene_geom = np.arange(model.ngeom + 1)
+            return
+        spec = mujoco.MjSpec()
+        # One body fixed to the world, its geoms left colliding: MuJoCo gives bounding volumes
+        # only to colliding geoms outside the world body, and without one mj_multiRay skips its
+        # angular test and intersects every geom exactly. (This model is never stepped.)
+        body = spec.worldbody.add_body(name="ray_blockers", mass=1.0, ipos=[0, 0, 0], inertia=[1, 1, 1],
+                                       explicitinertial=True)
+        for g in self.blocking:
+            body.add_geom(type=mujoco.mjtGeom(model.geom_type[g]), size=model.geom_size[g].copy(), rgba=[1, 1, 1, 1])
+        for corner in (-1.0, 1.0):  # invisible (mj_ray skips alpha 0): only the bounding volume sees them
+            body.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[1e-3, 0, 0], pos=[corner * reach] * 3,
+                          rgba=[0, 0, 0, 0])
+        self.model = spec.compile()
+        self.data = mujoco.MjData(self.model)
+        self.groups = None
+        self.scene_geom = np.append(self.blocking, [model.ngeom] * 3)  # two extent geoms and a miss -> ngeom
+        self._xpos = self.data.geom_xpos[:len(self.blocking)]
+        self._xmat = self.data.geom_xmat[:len(self.blocking)]
+
+    def pose(self, data: mujoco.MjData) -> mujoco.MjData:
+        """Poses the copies like the scene's geoms in ``data``; returns the data to cast against."""
+        if self.data is None:
+            return data
+        np.take(data.geom_xpos, self.blocking, axis=0, out=self._xpos)
+        np.take(data.geom_xmat, self.blocking, axis=0, out=self._xmat)
+        return self.data
 
 
 @dataclass
@@ -88,8 +154,10 @@ class RayCaster:
         # per step: depth, x and y tangents, squared distance of every object corner, per camera
         self._corner_buf = np.empty((4, len(cameras), 8 * len(self._object_geoms)))
         self._last_rects: list[tuple | None] = [None] * len(cameras)  # (rectangle, dirs, rays) cast last
-        self._is_object = np.zeros(model.ngeom + 1, dtype=bool)  # index -1 (miss) -> last entry, False
+        self._is_object = np.zeros(model.ngeom + 1, dtype=bool)  # by scene geom id; -1 (miss) -> last, False
         self._is_object[self._object_geoms] = True
+        self.rays = RayScene(model, reach=max(float(np.linalg.norm(o)) for o in self._origins) + 1.0)
+        self._ray_is_object = self._is_object[self.rays.scene_geom]  # the same, by ray-scene geom id
         self.set_features(feature_geoms)
         # (C order matters: concatenating broadcast views gives Fortran order, which np.take copies per call)
         self._all_origins = np.ascontiguousarray(
@@ -105,7 +173,7 @@ class RayCaster:
         table = np.zeros((self.model.ngeom + 1, len(feature_geoms)), dtype=np.float32)
         for k, geoms in enumerate(feature_geoms):
             table[np.asarray(geoms, dtype=np.int64), k] = 1.0
-        self._feature_table = table
+        self._feature_table = table[self.rays.scene_geom]  # rows by ray-scene geom id
 
     @property
     def num_features(self) -> int:
@@ -162,18 +230,22 @@ class RayCaster:
         """Casts :meth:`ray_plan`; fills the first ``count`` entries of the ray / geom id /
         distance buffers and returns ``count``."""
         count = 0
-        for k, dirs, rays, cutoff in self.ray_plan(data):
+        plan = self.ray_plan(data)
+        model, target, groups = self.rays.model, self.rays.pose(data), self.rays.groups
+        for k, dirs, rays, cutoff in plan:
             end = count + len(rays)
             self._ray_buf[count:end] = rays
-            mujoco.mj_multiRay(self.model, data, self._origins[k], dirs, RAY_GROUPS, 1, -1,
+            mujoco.mj_multiRay(model, target, self._origins[k], dirs, groups, 1, -1,
                                self._geomid_buf[count:end], self._dist_buf[count:end], None, len(rays), cutoff)
             count = end
         return count
 
     def cast(self, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The rays that can reach an object: (ray index, hit geom id or -1, distance in m)."""
+        """The rays that can reach an object: (ray index, hit scene geom id or -1, distance in m)."""
         count = self._cast_into_buffers(data)
-        return self._ray_buf[:count].copy(), self._geomid_buf[:count].copy(), self._dist_buf[:count].copy()
+        geomid = self.rays.scene_geom[self._geomid_buf[:count]]
+        geomid[geomid == self.model.ngeom] = -1
+        return self._ray_buf[:count].copy(), geomid, self._dist_buf[:count].copy()
 
     def cast_all(self, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
         """Brute-force reference: every ray, table and floor included, no cut-off."""
@@ -196,8 +268,8 @@ class RayCaster:
         feature is 0.
         """
         count = self._cast_into_buffers(data)
-        geomid = self._geomid_buf[:count]
-        hits = np.flatnonzero(self._is_object[geomid])
+        geomid = self._geomid_buf[:count]  # ray-scene geom ids
+        hits = np.flatnonzero(self._ray_is_object[geomid])
         n, m = self.num_points, hits.size
         if m == 0:
             return PointCloud(np.zeros((n, 3), np.float32), np.zeros((n, self.num_features), np.float32), 0)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import struct
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -9,29 +11,75 @@ import pytest
 import kite_envs
 
 
+def _assert_fast_cast_equals_brute_force(caster, data) -> int:
+    """The sensor's culled cast against its ray scene finds exactly the object hits, at
+    exactly the distances, of every pixel's ray cast against the whole scene."""
+    rays, geomid, dist = caster.cast(data)
+    all_geomid, all_dist = caster.cast_all(data)
+    fast = rays[caster._is_object[geomid]]
+    brute = np.flatnonzero(caster._is_object[all_geomid])
+    np.testing.assert_array_equal(np.sort(fast), brute)
+    order = np.argsort(rays)
+    hit = caster._is_object[geomid[order]]
+    np.testing.assert_array_equal(geomid[order][hit], all_geomid[brute])
+    np.testing.assert_array_equal(dist[order][hit], all_dist[brute])
+    return len(brute)
+
+
 @pytest.mark.parametrize("env_id", ["KITE/CubePick-ShadowHand-v0", "KITE/KeyboardPress-Gripper-v0",
-                                    "KITE/BottlePump-WujiHand-v0"])
+                                    "KITE/BottlePump-WujiHand-v0", "KITE/KeyboardPress-AllegroHand-v0",
+                                    "KITE/BottlePump-Composite-v0"])
 def test_fast_cast_equals_brute_force(env_id):
     env = gym.make(env_id)
     expert = kite_envs.make_expert(env)
     obs, _ = env.reset(seed=3)
     expert.reset()
     caster, data = env.unwrapped.caster, env.unwrapped.data
+    assert caster.rays.model is not env.unwrapped.model  # built-ins have no mesh colliders: the small ray scene
     checked = 0
     for _ in range(60):
         obs, _, terminated, truncated, _ = env.step(expert.act(obs))
-        rays, geomid, dist = caster.cast(data)
-        all_geomid, all_dist = caster.cast_all(data)
-        fast = rays[caster._is_object[geomid]]
-        brute = np.flatnonzero(caster._is_object[all_geomid])
-        np.testing.assert_array_equal(np.sort(fast), brute)
-        order = np.argsort(rays)
-        hit = caster._is_object[geomid[order]]
-        np.testing.assert_allclose(dist[order][hit], all_dist[brute], atol=1e-12)
-        checked += len(brute)
+        checked += _assert_fast_cast_equals_brute_force(caster, data)
         if terminated or truncated:
             break
     assert checked > 1000
+
+
+def _write_box_stl(path, half_sizes) -> None:
+    """A binary STL box centred on the origin (m)."""
+    corners = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)]) * half_sizes
+    faces = [(0, 1, 3), (0, 3, 2), (4, 6, 7), (4, 7, 5), (0, 4, 5), (0, 5, 1),
+             (2, 3, 7), (2, 7, 6), (0, 2, 6), (0, 6, 4), (1, 5, 7), (1, 7, 3)]
+    body = b"".join(struct.pack("<12fH", 0, 0, 0, *corners[list(f)].ravel(), 0) for f in faces)
+    path.write_bytes(bytes(80) + struct.pack("<I", len(faces)) + body)
+
+
+def test_mesh_collider_robot_is_cast_against_the_scene(tmp_path):
+    """A robot with a mesh collision shape gets no copied ray scene (MuJoCo would re-centre
+    the mesh), yet its palm still hides the cube and the hits are still brute force's."""
+    _write_box_stl(tmp_path / "palm.stl", (0.04, 0.04, 0.01))
+    inertial = ('<inertial><mass value="0.1"/>'
+                '<inertia ixx="1e-5" iyy="1e-5" izz="1e-5" ixy="0" ixz="0" iyz="0"/></inertial>')
+    (tmp_path / "mesh_palm.urdf").write_text(f"""<robot name="mesh_palm">
+      <link name="palm">{inertial}<collision><geometry><mesh filename="palm.stl"/></geometry></collision></link>
+      <link name="finger">{inertial}<collision><origin xyz="0 0 -0.03"/><geometry><box size="0.015 0.015 0.05"/>
+        </geometry></collision></link>
+      <joint name="bend" type="revolute"><parent link="palm"/><child link="finger"/><origin xyz="0.03 0 -0.01"/>
+        <axis xyz="0 1 0"/><limit lower="0" upper="1.2" effort="1" velocity="1"/></joint></robot>""")
+    kite_envs.register_embodiment(tmp_path / "mesh_palm.urdf", name="MeshPalmHand")
+    env = gym.make("KITE/CubePick-MeshPalmHand-v0")
+    env.reset(seed=0)
+    u = env.unwrapped
+    assert u.caster.rays.model is u.model
+    visible = _assert_fast_cast_equals_brute_force(u.caster, u.data)
+    target = u.home.copy()
+    cube = u.data.xpos[u.model.body("obj/cube").id]
+    target[:3] = [cube[0], cube[1], 0.07]  # the palm 1 cm above the cube's top face
+    target[-1] = 1.2  # the finger folded away from the cube
+    for _ in range(30):
+        env.step(target)
+    covered = _assert_fast_cast_equals_brute_force(u.caster, u.data)
+    assert covered < 0.8 * visible
 
 
 def test_robot_occludes_the_object():

@@ -21,7 +21,7 @@ import numpy as np
 import kite_envs
 from kite_envs import embodiments
 from kite_envs.env import SUBSTEPS
-from kite_envs.sensing import RAY_GROUPS, RayCaster
+from kite_envs.sensing import RayCaster
 
 
 class StepRecorder:
@@ -59,19 +59,21 @@ class StepRecorder:
         return total
 
 
-def ray_casting_seconds(caster: RayCaster, model: mujoco.MjModel, data: mujoco.MjData) -> tuple[float, int, int]:
+def ray_casting_seconds(caster: RayCaster, data: mujoco.MjData) -> tuple[float, int, int]:
     """(seconds spent inside ``mj_multiRay``, rays cast, rays whose first hit is an object)
     for exactly the calls the env's sensor makes in this state: the sensor's C floor,
     what is left of the point cloud with no Python around it."""
     total, cast, hits = 0.0, 0, 0
+    scene = caster.rays
+    target = scene.pose(data)
     for k, dirs, rays, cutoff in caster.ray_plan(data):
         geomid, dist = np.empty(len(rays), np.int32), np.empty(len(rays))
         tic = time.perf_counter()
-        mujoco.mj_multiRay(model, data, caster._origins[k], dirs, RAY_GROUPS, 1, -1, geomid, dist, None, len(rays),
-                           cutoff)
+        mujoco.mj_multiRay(scene.model, target, caster._origins[k], dirs, scene.groups, 1, -1, geomid, dist, None,
+                           len(rays), cutoff)
         total += time.perf_counter() - tic
         cast += len(rays)
-        hits += int(caster._is_object[geomid].sum())
+        hits += int(caster._ray_is_object[geomid].sum())
     return total, cast, hits
 
 
@@ -98,7 +100,7 @@ def measure(env_id: str, episodes: int = 2, seed: int = 0, **env_kwargs: Any) ->
 
     def cast_rays(m: mujoco.MjModel, d: mujoco.MjData) -> None:
         mujoco.mj_fwdPosition(m, d)
-        seconds, cast, hits = ray_casting_seconds(u.caster, m, d)
+        seconds, cast, hits = ray_casting_seconds(u.caster, d)
         ray_time[0] += seconds
         rays_cast[0] += cast
         object_hits[0] += hits
