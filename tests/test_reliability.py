@@ -101,46 +101,66 @@ def test_fuzzed_actions_10k_steps(env_id):
 
 
 _EPISODE_SCRIPT = textwrap.dedent("""
-    import json, sys
+    import sys
     import numpy as np, gymnasium as gym, kite_envs
-    env_id, seed, out = sys.argv[1], int(sys.argv[2]), sys.argv[3]
-    env = gym.make(env_id)
-    expert = kite_envs.make_expert(env)
-    obs, info = env.reset(seed=seed)
-    expert.reset()
-    record = {"cloud": [obs["point_cloud"]], "qpos": [obs["qpos"]], "reward": [], "contacts": [], "actions": []}
-    done = False
-    while not done:
-        action = expert.act(obs)
-        obs, reward, terminated, truncated, info = env.step(action)
-        record["cloud"].append(obs["point_cloud"]); record["qpos"].append(obs["qpos"])
-        record["reward"].append(reward); record["contacts"].append(info["contact_points"].ravel())
-        record["actions"].append(action)
-        done = terminated or truncated
-    np.savez(out, cloud=np.stack(record["cloud"]), qpos=np.stack(record["qpos"]),
-             reward=np.array(record["reward"]), actions=np.stack(record["actions"]),
-             contacts=np.concatenate(record["contacts"]),
-             ncontacts=np.array([len(c) for c in record["contacts"]]))
+    seed, out, env_ids = int(sys.argv[1]), sys.argv[2], sys.argv[3:]
+    arrays = {}
+    for env_id in env_ids:
+        env = gym.make(env_id)
+        expert = kite_envs.make_expert(env)
+        obs, info = env.reset(seed=seed)
+        expert.reset()
+        record = {"cloud": [obs["point_cloud"]], "features": [obs["point_features"]], "qpos": [obs["qpos"]],
+                  "reward": [], "contacts": [], "normals": [], "actions": []}
+        done = False
+        while not done:
+            action = expert.act(obs)
+            obs, reward, terminated, truncated, info = env.step(action)
+            record["cloud"].append(obs["point_cloud"]); record["features"].append(obs["point_features"])
+            record["qpos"].append(obs["qpos"]); record["reward"].append(reward)
+            record["contacts"].append(info["contact_points"].ravel())
+            record["normals"].append(info["contact_normals"].ravel())
+            record["actions"].append(action)
+            done = terminated or truncated
+        for key in ("cloud", "features", "qpos", "actions"):
+            arrays[f"{env_id}|{key}"] = np.stack(record[key])
+        arrays[f"{env_id}|reward"] = np.array(record["reward"])
+        arrays[f"{env_id}|contacts"] = np.concatenate(record["contacts"])
+        arrays[f"{env_id}|normals"] = np.concatenate(record["normals"])
+        arrays[f"{env_id}|ncontacts"] = np.array([len(c) for c in record["contacts"]])
+        env.close()
+    np.savez(out, **arrays)
 """)
 
 
-def _episode_in_subprocess(env_id: str, seed: int, out: str) -> dict[str, np.ndarray]:
-    env = {**os.environ, "PYTHONHASHSEED": str(seed)}  # differ on purpose: results must not care
-    subprocess.run([sys.executable, "-c", _EPISODE_SCRIPT, env_id, str(seed), out], check=True, env=env,
-                   timeout=600)
+def _episodes_in_subprocess(env_ids: list[str], seed: int, out: str, hash_seed: int) -> dict[str, np.ndarray]:
+    """One expert episode per env id, run in a fresh interpreter; arrays keyed ``"<env id>|<name>"``."""
+    env = {**os.environ, "PYTHONHASHSEED": str(hash_seed)}  # differs between the two runs: results must not care
+    subprocess.run([sys.executable, "-c", _EPISODE_SCRIPT, str(seed), out, *env_ids], check=True, env=env,
+                   timeout=1800)
     with np.load(out) as f:
         return dict(f)
 
 
-@pytest.mark.parametrize("env_id", ["KITE/CubePick-WujiHand-v0", "KITE/BottlePump-Composite-v0"])
-def test_same_seed_same_trajectory_in_two_processes(env_id, tmp_path):
-    a = _episode_in_subprocess(env_id, 7, str(tmp_path / "a.npz"))
-    b = _episode_in_subprocess(env_id, 7, str(tmp_path / "b.npz"))
+def _assert_same_trajectories_in_two_processes(env_ids: list[str], seed: int, tmp_path) -> None:
+    a = _episodes_in_subprocess(env_ids, seed, str(tmp_path / "a.npz"), hash_seed=1)
+    b = _episodes_in_subprocess(env_ids, seed, str(tmp_path / "b.npz"), hash_seed=2)
     assert a.keys() == b.keys()
     for key in a:
         np.testing.assert_array_equal(a[key], b[key], err_msg=key)
-    assert a["reward"][-1] == 1.0  # the expert episode succeeded, so there was real contact
-    assert a["ncontacts"].sum() > 0
+    for env_id in env_ids:
+        assert a[f"{env_id}|reward"][-1] == 1.0, env_id  # the expert episode succeeded: there was real contact
+        assert a[f"{env_id}|ncontacts"].sum() > 0, env_id
+
+
+@pytest.mark.parametrize("env_id", ["KITE/CubePick-WujiHand-v0", "KITE/BottlePump-Composite-v0"])
+def test_same_seed_same_trajectory_in_two_processes(env_id, tmp_path):
+    _assert_same_trajectories_in_two_processes([env_id], 7, tmp_path)
+
+
+@pytest.mark.long
+def test_same_seed_same_trajectory_in_two_processes_every_env(tmp_path):
+    _assert_same_trajectories_in_two_processes(ALL_IDS, 11, tmp_path)
 
 
 def _rss_mb() -> float:
