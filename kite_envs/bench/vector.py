@@ -258,7 +258,7 @@ def run(quick: bool = False, env_id: str = ENV_ID, rounds: int | None = None) ->
 
     def record(key: str, values: tuple[float, ...]) -> None:
         for name, value in zip(("single", "async", "worker_slowdown"), values):
-            figures.setdefault(f"{key}_{name}" if key != "kite" else name, []).append(value)
+            figures.setdefault(f"{key}_{name}", []).append(value)
 
     make = _make_kite(env_id)
     probe = gym.make(env_id)
@@ -270,7 +270,7 @@ def run(quick: bool = False, env_id: str = ENV_ID, rounds: int | None = None) ->
         record("kite", _lockstep(make, steps, step_times))
         figures.setdefault("independent", []).append(_independent_processes(env_id, steps))
         record("physics", _lockstep(_make_physics_only(env_id), steps))
-        physics_steps = _stand_in_steps_for(1.0 / figures["single"][-1], num_actions)
+        physics_steps = _stand_in_steps_for(1.0 / figures["kite_single"][-1], num_actions)
         record("stand_in", _lockstep(_make_stand_in(physics_steps, num_actions), steps))
         record("payload", _lockstep(_make_stand_in(physics_steps, num_actions, payload), steps))
     med = {k: float(np.median(v)) for k, v in figures.items()}
@@ -278,18 +278,18 @@ def run(quick: bool = False, env_id: str = ENV_ID, rounds: int | None = None) ->
     def speedup(num: str, den: str) -> float:
         return float(np.median(np.divide(figures[num], figures[den])))
 
-    return {"env_id": env_id, "single_env_steps_per_s": med["single"],
-            "async_2_workers_steps_per_s": med["async"], "speedup": speedup("async", "single"),
+    return {"env_id": env_id, "single_env_steps_per_s": med["kite_single"],
+            "async_2_workers_steps_per_s": med["kite_async"], "speedup": speedup("kite_async", "kite_single"),
             "two_independent_processes_steps_per_s": med["independent"],
-            "machine_ceiling_speedup": speedup("independent", "single"),
+            "machine_ceiling_speedup": speedup("independent", "kite_single"),
             "physics_only_single_steps_per_s": med["physics_single"],
             "physics_only_lockstep_speedup": speedup("physics_async", "physics_single"),
             "stand_in_single_steps_per_s": med["stand_in_single"],
             "stand_in_async_2_workers_steps_per_s": med["stand_in_async"],
-            "lockstep_ceiling_speedup": speedup("stand_in_async", "stand_in_single"),
+            "stand_in_lockstep_speedup": speedup("stand_in_async", "stand_in_single"),
             "lockstep_with_our_payload_speedup": speedup("payload_async", "payload_single"),
             "straggler_factor": _straggler_factor(step_times),
-            "worker_step_slowdown": med["worker_slowdown"],
+            "worker_step_slowdown": med["kite_worker_slowdown"],
             "physics_only_worker_step_slowdown": med["physics_worker_slowdown"],
             "stand_in_worker_step_slowdown": med["stand_in_worker_slowdown"],
             "steps_per_worker": steps, "rounds": rounds, "all_rounds": figures}
@@ -304,7 +304,7 @@ def format_table(result: dict[str, Any]) -> str:
         f"({result['physics_only_single_steps_per_s']:.0f} steps/s alone: "
         f"mj_step x {SUBSTEPS}, no sensor, no Python) {result['physics_only_lockstep_speedup']:.2f}x; "
         f"of a same-cost stand-in env (a falling box) ({result['stand_in_single_steps_per_s']:.0f} steps/s alone) "
-        f"{result['lockstep_ceiling_speedup']:.2f}x (lock-step, small working set); the same stand-in returning our "
+        f"{result['stand_in_lockstep_speedup']:.2f}x (lock-step, small working set); the same stand-in returning our "
         f"observation and info {result['lockstep_with_our_payload_speedup']:.2f}x",
         f"our step times vary (contacts, resets): the slower of two random steps is {result['straggler_factor']:.2f}x "
         f"the mean step, which a lock-step vector env waits for every step",
