@@ -6,13 +6,16 @@ contacts, task evaluation, observation). The servo targets of every step are rec
 and replayed on the same compiled model with bare ``mj_step(model, data, nstep=25)``:
 that is the raw-physics ceiling, in control steps per second. Component costs are
 measured on the recorded states: point cloud (ray casting + resampling), contact
-extraction, ``mj_fwdPosition``; the rest of a step is Python overhead.
+extraction, ``mj_fwdPosition``; the rest of a step is Python overhead. Every reference
+is replayed right after the live step it belongs to, and the full run repeats the same
+episodes in 3 rounds and reports medians, because this project's machine drifts by 30 %
+or more within minutes.
 """
 
 from __future__ import annotations
 
 import time
-from typing import Any
+from typing import Any, Callable
 
 import gymnasium as gym
 import mujoco
@@ -26,37 +29,53 @@ from kite_envs.sensing import RayCaster
 
 class StepRecorder:
     """Times ``env.step`` calls and keeps, per step, the physics state before it and the
-    servo targets after it, so the same physics can be replayed bare on the same model."""
+    servo targets after it, so the same physics can be replayed bare on the same model.
+
+    ``references`` (name -> ``fn(model, data)``) are replayed right after every live step,
+    on a separate ``MjData`` set to that step's start state and targets, and timed there
+    (into ``reference_seconds[name]``; a reference that returns a number has that number
+    counted instead, for when only part of its work is to be timed). Pairing every step
+    with its references, a millisecond apart, lets the machine's drift fall on both alike.
+    """
 
     SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
 
-    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
+    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData,
+                 references: dict[str, Callable[[mujoco.MjModel, mujoco.MjData], Any]] | None = None) -> None:
         self.model, self.data = model, data
         self.step_seconds = 0.0
         self.starts: list[np.ndarray] = []
         self.ctrls: list[np.ndarray] = []
+        self.references = dict(references or {})
+        self.reference_seconds = dict.fromkeys(self.references, 0.0)
         self._buffer = np.empty(mujoco.mj_stateSize(model, self.SPEC))
+        self._replay_data = mujoco.MjData(model)
 
     def step(self, env: gym.Env, action: Any) -> tuple:
         mujoco.mj_getState(self.model, self.data, self._buffer, self.SPEC)
-        self.starts.append(self._buffer.copy())
+        start = self._buffer.copy()
         tic = time.perf_counter()
         result = env.step(action)
         self.step_seconds += time.perf_counter() - tic
-        self.ctrls.append(self.data.ctrl.copy())
+        ctrl = self.data.ctrl.copy()
+        self.starts.append(start)
+        self.ctrls.append(ctrl)
+        for name, fn in self.references.items():
+            self.reference_seconds[name] += self._time(fn, start, ctrl, self._replay_data)
         return result
+
+    def _time(self, fn: Callable, start: np.ndarray, ctrl: np.ndarray, data: mujoco.MjData) -> float:
+        mujoco.mj_setState(self.model, data, start, self.SPEC)
+        data.ctrl[:] = ctrl
+        tic = time.perf_counter()
+        counted = fn(self.model, data)
+        elapsed = time.perf_counter() - tic
+        return float(counted) if isinstance(counted, float) else elapsed
 
     def replay(self, fn: Any) -> float:
         """Seconds ``fn(model, data)`` takes summed over the recorded steps (state restored each time)."""
         data = mujoco.MjData(self.model)
-        total = 0.0
-        for start, ctrl in zip(self.starts, self.ctrls):
-            mujoco.mj_setState(self.model, data, start, self.SPEC)
-            data.ctrl[:] = ctrl
-            tic = time.perf_counter()
-            fn(self.model, data)
-            total += time.perf_counter() - tic
-        return total
+        return sum(self._time(fn, start, ctrl, data) for start, ctrl in zip(self.starts, self.ctrls))
 
 
 def ray_casting_seconds(caster: RayCaster, data: mujoco.MjData) -> tuple[float, int, int]:
@@ -77,51 +96,80 @@ def ray_casting_seconds(caster: RayCaster, data: mujoco.MjData) -> tuple[float, 
     return total, cast, hits
 
 
-def measure(env_id: str, episodes: int = 2, seed: int = 0, **env_kwargs: Any) -> dict[str, Any]:
-    """Figures for one env id (``env_kwargs`` go to ``gym.make``)."""
+def _episode_seconds(env: gym.Env, expert: Any, seed: int, rng: np.random.Generator) -> dict[str, float]:
+    """One expert episode, every live step followed by its references (seconds summed over
+    the episode; ``steps``, ``cast`` and ``hits`` are counts)."""
+    u = env.unwrapped
+    counts = {"cast": 0, "hits": 0}
+
+    def cast_rays(m: mujoco.MjModel, d: mujoco.MjData) -> float:
+        mujoco.mj_fwdPosition(m, d)
+        seconds, cast, hits = ray_casting_seconds(u.caster, d)
+        counts["cast"] += cast
+        counts["hits"] += hits
+        return seconds  # the C calls only
+
+    recorder = StepRecorder(u.model, u.data, {
+        "physics": lambda m, d: mujoco.mj_step(m, d, nstep=u.substeps),
+        "fwd": mujoco.mj_fwdPosition,
+        "fwd_cloud": lambda m, d: (mujoco.mj_fwdPosition(m, d), u.caster.point_cloud(d, rng)),
+        "fwd_contacts": lambda m, d: (mujoco.mj_fwdPosition(m, d), u.contacts.extract(d)),
+        "rays": cast_rays})
+    obs, _ = env.reset(seed=seed)
+    expert.reset()
+    done = False
+    while not done:
+        obs, _, terminated, truncated, _ = recorder.step(env, expert.act(obs))
+        done = terminated or truncated
+    t = recorder.reference_seconds
+    return {"steps": len(recorder.starts), "step": recorder.step_seconds, "physics": t["physics"], "fwd": t["fwd"],
+            "cloud": t["fwd_cloud"] - t["fwd"], "contacts": t["fwd_contacts"] - t["fwd"], "rays": t["rays"], **counts}
+
+
+def measure(env_id: str, episodes: int = 2, rounds: int = 1, seed: int = 0, **env_kwargs: Any) -> dict[str, Any]:
+    """Figures for one env id (``env_kwargs`` go to ``gym.make``).
+
+    Each round runs the same ``episodes`` (seeds ``seed``, ``seed + 1``, ...; env and expert
+    are deterministic, so every round does identical work); every live step is followed by
+    its references (see :class:`StepRecorder`). Times are medians over rounds; ratios are
+    medians of per-round ratios.
+    """
     env = gym.make(env_id, **env_kwargs)
     u = env.unwrapped
     expert = kite_envs.make_expert(env)
-    recorder = StepRecorder(u.model, u.data)
-    for episode in range(episodes):
-        obs, _ = env.reset(seed=seed + episode)
-        expert.reset()
-        done = False
-        while not done:
-            obs, _, terminated, truncated, _ = recorder.step(env, expert.act(obs))
-            done = terminated or truncated
-    steps, step_time = len(recorder.starts), recorder.step_seconds
-    physics = recorder.replay(lambda m, d: mujoco.mj_step(m, d, nstep=u.substeps))
-    fwd = recorder.replay(mujoco.mj_fwdPosition)
-    rng = np.random.default_rng(0)
-    cloud = recorder.replay(lambda m, d: (mujoco.mj_fwdPosition(m, d), u.caster.point_cloud(d, rng))) - fwd
-    contacts = recorder.replay(lambda m, d: (mujoco.mj_fwdPosition(m, d), u.contacts.extract(d))) - fwd
-    ray_time, rays_cast, object_hits = [0.0], [0], [0]
-
-    def cast_rays(m: mujoco.MjModel, d: mujoco.MjData) -> None:
-        mujoco.mj_fwdPosition(m, d)
-        seconds, cast, hits = ray_casting_seconds(u.caster, d)
-        ray_time[0] += seconds
-        rays_cast[0] += cast
-        object_hits[0] += hits
-
-    recorder.replay(cast_rays)
+    per_round = []
+    for _ in range(rounds):
+        rng = np.random.default_rng(0)
+        totals: dict[str, float] = {}
+        for episode in range(episodes):
+            for key, value in _episode_seconds(env, expert, seed + episode, rng).items():
+                totals[key] = totals.get(key, 0) + value
+        totals["other"] = totals["step"] - totals["physics"] - totals["fwd"] - totals["cloud"] - totals["contacts"]
+        per_round.append(totals)
     env.close()
-    per = lambda total: 1e3 * total / steps  # noqa: E731  (ms per step)
-    other = step_time - physics - fwd - cloud - contacts
+    steps = per_round[0]["steps"]
+    if any(r["steps"] != steps for r in per_round):
+        raise RuntimeError(f"{env_id}: the rounds' expert episodes differ in length; the env is not deterministic")
+
+    def median(fn: Any) -> float:
+        return float(np.median([fn(r) for r in per_round]))
+
+    ms = {name: median(lambda r, key=key: 1e3 * r[key] / steps)
+          for name, key in (("total", "step"), ("physics", "physics"), ("fwd_position", "fwd"),
+                            ("point_cloud", "cloud"), ("contacts", "contacts"), ("python_other", "other"),
+                            ("ray_casting_c", "rays"))}
     return {
-        "env_id": env_id, "steps": steps,
-        "env_steps_per_s": steps / step_time,
-        "raw_physics_steps_per_s": steps / physics,
-        "ratio": physics / step_time,
-        "ms_per_step": {"total": per(step_time), "physics": per(physics), "fwd_position": per(fwd),
-                        "point_cloud": per(cloud), "contacts": per(contacts), "python_other": per(other),
-                        "ray_casting_c": per(ray_time[0])},
+        "env_id": env_id, "steps": steps, "rounds": rounds,
+        "env_steps_per_s": median(lambda r: steps / r["step"]),
+        "raw_physics_steps_per_s": median(lambda r: steps / r["physics"]),
+        "ratio": median(lambda r: r["physics"] / r["step"]),
+        "ratio_per_round": [r["physics"] / r["step"] for r in per_round],
+        "ms_per_step": ms,
         # the ratio if every line of Python cost nothing: physics and the sensor's ray casting only
-        "ratio_ceiling_with_sensor": physics / (physics + fwd + ray_time[0]),
+        "ratio_ceiling_with_sensor": median(lambda r: r["physics"] / (r["physics"] + r["fwd"] + r["rays"])),
         "rays_per_step": int(sum(c.width * c.height for c in u.cameras)),
-        "rays_cast_per_step": rays_cast[0] / steps,  # after the sensor's culling (see kite_envs.sensing)
-        "object_hits_per_step": object_hits[0] / steps,
+        "rays_cast_per_step": per_round[0]["cast"] / steps,  # after the sensor's culling (see kite_envs.sensing)
+        "object_hits_per_step": per_round[0]["hits"] / steps,
         "num_points": u.caster.num_points,
     }
 
@@ -129,7 +177,7 @@ def measure(env_id: str, episodes: int = 2, seed: int = 0, **env_kwargs: Any) ->
 def run(quick: bool = False) -> dict[str, dict[str, Any]]:
     """``{env_id: figures}`` for the 15 built-in envs."""
     ids = [f"KITE/{t}-{e}-v0" for t in kite_envs.TASKS for e in embodiments.names()]
-    return {i: measure(i, episodes=1 if quick else 3) for i in ids}
+    return {i: measure(i, episodes=1 if quick else 2, rounds=1 if quick else 3) for i in ids}
 
 
 def format_table(results: dict[str, dict[str, Any]]) -> str:
@@ -144,8 +192,10 @@ def format_table(results: dict[str, dict[str, Any]]) -> str:
                      f"{ms['point_cloud']:>7.2f}{ms['contacts']:>6.2f}{ms['python_other']:>7.2f} | "
                      f"{ms['ray_casting_c']:>5.2f}{r['rays_cast_per_step']:>6.0f}{r['object_hits_per_step']:>5.0f}"
                      f"{r['ratio_ceiling_with_sensor']:>6.2f}")
-    lines.append(f"(expert episodes; {SUBSTEPS} physics steps per env step; point clouds on: "
-                 f"{rows[0]['rays_per_step']} pixels -> {rows[0]['num_points']} points; ratio = env / raw physics;")
+    rounds = rows[0]["rounds"]
+    lines.append(f"(expert episodes, medians of {rounds} round{'s' * (rounds > 1)}; {SUBSTEPS} physics steps per "
+                 f"env step; point clouds on: {rows[0]['rays_per_step']} pixels -> {rows[0]['num_points']} points; "
+                 "ratio = env / raw physics;")
     lines.append(" cloud includes rays = time inside mj_multiRay alone, for the cast rays per step (after culling) "
                  "of which hits reach an object;")
     lines.append(" ceil = phys / (phys + fwd + rays), the ratio if all Python were free)")

@@ -83,15 +83,17 @@ def ours(steps: int, substeps: int = 20) -> dict[str, Any]:
     env.reset(seed=0)
     rng = np.random.default_rng(0)
     low, high = env.action_space.low, env.action_space.high
-    recorder = StepRecorder(u.model, u.data)
+    cloud_rng = np.random.default_rng(0)
+    recorder = StepRecorder(u.model, u.data, {  # each replayed right after its live step
+        "raw": lambda m, d: mujoco.mj_step(m, d, nstep=substeps),
+        "fwd": mujoco.mj_fwdPosition,
+        "fwd_cloud": lambda m, d: (mujoco.mj_fwdPosition(m, d), u.caster.point_cloud(d, cloud_rng))})
     for _ in range(steps):
         _, _, terminated, truncated, _ = recorder.step(env, rng.uniform(low, high).astype(np.float32))
         if terminated or truncated:
             env.reset()
-    raw = recorder.replay(lambda m, d: mujoco.mj_step(m, d, nstep=substeps))
-    fwd = recorder.replay(mujoco.mj_fwdPosition)
-    cloud_rng = np.random.default_rng(0)
-    cloud = recorder.replay(lambda m, d: (mujoco.mj_fwdPosition(m, d), u.caster.point_cloud(d, cloud_rng))) - fwd
+    raw = recorder.reference_seconds["raw"]
+    cloud = recorder.reference_seconds["fwd_cloud"] - recorder.reference_seconds["fwd"]
     env.close()
     return {"env_steps_per_s": steps / recorder.step_seconds, "raw_physics_steps_per_s": steps / raw,
             "point_cloud_ms": 1e3 * cloud / steps,
