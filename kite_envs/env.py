@@ -286,7 +286,7 @@ class KiteEnv(gym.Env):
         if a.shape != self._action_shape:  # (Box.shape is a slow property: cached)
             raise ValueError(f"action has shape {a.shape}; expected {self._action_shape} "
                              f"(joint targets in the order of embodiment.joint_names)")
-        if not math.isfinite(a.sum()) and not np.isfinite(a).all():  # (the sum alone is one cheap test)
+        if not np.isfinite(a).all():  # (not a.sum(): huge finite targets would warn of an overflow)
             bad = [self.embodiment.joint_names[i] for i in np.flatnonzero(~np.isfinite(a))]
             raise ValueError(f"action contains NaN or inf for joints {bad}; nothing was applied")
         return np.minimum(np.maximum(a, self._action_low), self._action_high)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import warnings
+
 import gymnasium as gym
 import mujoco
 import numpy as np
@@ -110,6 +112,7 @@ def test_seed_randomises_the_scene_only_through_reset():
     (np.zeros((1, 7)), r"expected \(7,\)"),
     (np.full(7, np.nan), r"NaN or inf for joints \['wrist_x'"),
     (np.r_[np.zeros(6), np.inf], r"NaN or inf for joints \['finger_joint'\]"),
+    (np.r_[np.inf, -np.inf, np.zeros(5)], r"NaN or inf for joints \['wrist_x', 'wrist_y'\]"),
     ("open", "action must be an array of 7 floats"),
 ])
 def test_invalid_actions_rejected_and_state_untouched(bad, message):
@@ -117,7 +120,8 @@ def test_invalid_actions_rejected_and_state_untouched(bad, message):
     env.reset(seed=0)
     data = env.unwrapped.data
     before = (data.qpos.copy(), data.qvel.copy(), data.time)
-    with pytest.raises(ValueError, match=message):
+    with pytest.raises(ValueError, match=message), warnings.catch_warnings():
+        warnings.simplefilter("error")  # the error alone, no NumPy RuntimeWarning on the way
         env.step(bad)
     np.testing.assert_array_equal(data.qpos, before[0])
     np.testing.assert_array_equal(data.qvel, before[1])
@@ -129,6 +133,11 @@ def test_out_of_range_actions_are_clipped_and_rate_limited():
     env.reset(seed=0)
     u = env.unwrapped
     start = u.target
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # finite, however large: clipped without an overflow warning
+        env.step(np.full(7, np.finfo(np.float64).max))
+    np.testing.assert_allclose(u.target - start, np.minimum(u.max_delta, env.action_space.high - start), atol=1e-6)
+    env.reset(seed=0)
     env.step(np.full(7, 1e6, dtype=np.float32))
     moved = u.target - start
     np.testing.assert_allclose(moved, np.minimum(u.max_delta, env.action_space.high - start), atol=1e-6)
