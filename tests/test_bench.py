@@ -62,6 +62,18 @@ def test_physics_only_reference_steps_exactly_our_scene():
     np.testing.assert_array_equal(reference._data.qpos, state[1:1 + u.model.nq])  # reset restores the start
 
 
+def test_lockstep_timeline_splits_each_vector_step():
+    """The timeline of a lock-step vector step: every part is a real interval inside the
+    whole step, and the whole step spans the later worker's start to the results."""
+    steps = 30
+    rows = vector._lockstep_timeline(lambda: gym.wrappers.TimeLimit(vector.StandInEnv(50, 3), 10), steps)
+    assert 0.8 * steps < len(rows) <= steps  # only the steps that reset a finished sub-env are left out
+    send, to_start, step, tail, whole = rows.T
+    assert (rows >= 0).all()
+    assert (whole >= np.maximum.reduce([send, to_start, step, tail])).all()
+    np.testing.assert_array_less(to_start + tail, whole)  # the later start and the later end bracket work
+
+
 def test_scaling_plot_is_written_or_skipped_with_the_reason(tmp_path, monkeypatch):
     from kite_envs.bench import scaling
 

@@ -134,6 +134,39 @@ class StepTimer(gym.Wrapper):
         return result
 
 
+class StepClock(gym.Wrapper):
+    """Stamps each ``step``'s start and end (``time.monotonic()``, comparable across
+    processes) into its info as ``step_start`` / ``step_end``."""
+
+    def step(self, action):
+        start = time.monotonic()
+        observation, reward, terminated, truncated, info = self.env.step(action)
+        return observation, reward, terminated, truncated, {**info, "step_start": start, "step_end": time.monotonic()}
+
+
+def _lockstep_timeline(make: Any, steps: int, seed: int = 0) -> np.ndarray:
+    """Per step of ``AsyncVectorEnv`` x2 over ``StepClock(make())``, in seconds: (sending the
+    actions, from the send to the later worker's step start, the slower worker's step,
+    from the later step end to the main having both results, the whole vector step)."""
+    vec = gym.vector.AsyncVectorEnv([lambda: StepClock(make())] * 2)
+    vec.reset(seed=seed)
+    space = vec.single_action_space
+    rng = np.random.default_rng(seed)
+    rows = []
+    for _ in range(steps):
+        actions = rng.uniform(space.low, space.high, size=(2, space.shape[0])).astype(np.float32)
+        sent = time.monotonic()
+        vec.step_async(actions)
+        queued = time.monotonic()
+        info = vec.step_wait()[4]
+        done = time.monotonic()
+        if "step_start" in info and info["_step_start"].all():  # (not the step that resets a finished sub-env)
+            start, end = info["step_start"], info["step_end"]
+            rows.append((queued - sent, start.max() - sent, (end - start).max(), done - end.max(), done - sent))
+    vec.close()
+    return np.array(rows)
+
+
 def _mean_step_seconds(timers: Any) -> float:
     """Mean seconds per ``step`` over one ``StepTimer`` or all of a vector env's workers."""
     if isinstance(timers, StepTimer):
@@ -265,11 +298,13 @@ def run(quick: bool = False, env_id: str = ENV_ID, rounds: int | None = None) ->
     num_actions = probe.action_space.shape[0]
     probe.close()
     step_times: list[float] = []
+    timelines: list[np.ndarray] = []
     payload = _payload_of(env_id)
     for _ in range(rounds):
         record("kite", _lockstep(make, steps, step_times))
         figures.setdefault("independent", []).append(_independent_processes(env_id, steps))
         record("physics", _lockstep(_make_physics_only(env_id), steps))
+        timelines.append(_lockstep_timeline(lambda: gym.wrappers.TimeLimit(PhysicsOnlyEnv(env_id), 100), steps))
         physics_steps = _stand_in_steps_for(1.0 / figures["kite_single"][-1], num_actions)
         record("stand_in", _lockstep(_make_stand_in(physics_steps, num_actions), steps))
         record("payload", _lockstep(_make_stand_in(physics_steps, num_actions, payload), steps))
@@ -292,6 +327,10 @@ def run(quick: bool = False, env_id: str = ENV_ID, rounds: int | None = None) ->
             "worker_step_slowdown": med["kite_worker_slowdown"],
             "physics_only_worker_step_slowdown": med["physics_worker_slowdown"],
             "stand_in_worker_step_slowdown": med["stand_in_worker_slowdown"],
+            # where a lock-step step of the bare physics goes (medians over all rounds' steps, ms)
+            "physics_only_lockstep_timeline_ms": dict(zip(
+                ("send", "to_later_worker_start", "slower_worker_step", "later_end_to_results", "vector_step"),
+                (1e3 * np.median(np.concatenate(timelines), axis=0)).tolist())),
             "steps_per_worker": steps, "rounds": rounds, "all_rounds": figures}
 
 
@@ -311,6 +350,10 @@ def format_table(result: dict[str, Any]) -> str:
         f"inside the workers, env.step itself (MuJoCo's C included) takes {result['worker_step_slowdown']:.2f}x "
         f"its time in a lone env; bare physics {result['physics_only_worker_step_slowdown']:.2f}x; the falling box "
         f"{result['stand_in_worker_step_slowdown']:.2f}x",
+        "a lock-step step of the bare physics, medians in ms: the main sends the actions in {send:.2f}; the later "
+        "worker starts {to_later_worker_start:.2f} after the send began; the slower worker steps "
+        "{slower_worker_step:.2f}; the main holds both results {later_end_to_results:.2f} after the later worker "
+        "ends; the whole vector step takes {vector_step:.2f}".format(**result["physics_only_lockstep_timeline_ms"]),
         f"(random targets, {result['steps_per_worker']} steps per worker; medians of {result['rounds']} "
         f"interleaved rounds' ratios)",
     ])
