@@ -55,7 +55,8 @@ class RayScene:
     per-body test never rejects a ray. Ray-scene geom ids map back to scene geom ids
     through :attr:`scene_geom` (index -1, a miss, maps to ``model.ngeom``). When a
     blocking geom is a mesh (or a height field or SDF), the ray scene is the scene
-    model itself.
+    model itself. Built once, from the compiled model: later edits of the scene model's
+    geom sizes, groups or colours do not reach the copies (only poses are copied per step).
 
     Args:
         model: the scene model.
@@ -120,6 +121,9 @@ class RayCaster:
         num_points: N, points per cloud.
         depth_noise: standard deviation of Gaussian noise on each ray's depth (m).
         max_depth: rays longer than this miss (m).
+
+    Attributes:
+        rays: the :class:`RayScene` the rays are cast against.
     """
 
     def __init__(self, model: mujoco.MjModel, cameras: tuple[DepthCamera, ...], object_geoms: np.ndarray,
