@@ -1,7 +1,9 @@
 """How the cost of one env step grows with cloud size N, camera count and embodiment DoF.
 
 Each point: ms per ``env.step`` under random joint targets (fixed generator; the best of
-5 interleaved rounds, 3 with ``--quick``), and the point cloud's share of it. Writes a PNG
+15 interleaved rounds of 50 steps, 3 of 40 with ``--quick``: many short rounds give the
+best-of a better chance to land in a quiet moment of this drifting machine), and the
+point cloud's share of it. Writes a PNG
 plot (``docs/images/bench_scaling.png``; needs matplotlib).
 """
 
@@ -47,7 +49,7 @@ def run(quick: bool = False, plot: str | None = "docs/images/bench_scaling.png")
     """Every point is timed once per round, rounds interleaved (the physics is the same
     every round, so the spread is the machine's, and its drift falls on all points alike);
     each point keeps its best round."""
-    steps, rounds = (40, 3) if quick else (150, 5)
+    steps, rounds = (40, 3) if quick else (50, 15)
     base = "KITE/KeyboardPress-WujiHand-v0"
     points: dict[str, list[tuple[dict[str, Any], _Point]]] = {
         "num_points": [({"num_points": n}, _Point(base, steps, num_points=n))
@@ -91,16 +93,20 @@ def _plot(out: dict[str, list[dict[str, Any]]], path: str, rounds: int) -> None:
                             (axes[2], "dof", "actuated joints (embodiment)")):
         rows = sorted(out[key], key=lambda r: r[key])
         x = [r[key] for r in rows]
-        ax.plot(x, [r["ms_per_step"] for r in rows], "o-", label="env.step")
-        ax.plot(x, [r["cloud_ms"] for r in rows], "s--", label="point cloud")
+        lines = ("o", "s") if key == "dof" else ("o-", "s--")  # embodiments are not a series: no lines
+        ax.plot(x, [r["ms_per_step"] for r in rows], lines[0], label="env.step")
+        ax.plot(x, [r["cloud_ms"] for r in rows], lines[1], label="point cloud")
         if key == "dof":
             for r in rows:
                 ax.annotate(r["embodiment"], (r["dof"], r["ms_per_step"]), fontsize=7, xytext=(3, 3),
                             textcoords="offset points")
         if key == "num_points":
             ax.set_xscale("log", base=2)
+        if key == "num_cameras":
+            ax.set_xticks(x)
         ax.set_xlabel(xlabel)
         ax.grid(alpha=0.3)
+    axes[2].margins(y=0.12)  # room for the labels of the top points
     axes[0].set_ylabel("ms per step")
     axes[0].legend()
     fig.suptitle(f"Cost of one env step (KeyboardPress, random targets, best of {rounds} interleaved rounds; "
