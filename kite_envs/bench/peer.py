@@ -4,8 +4,9 @@ The peer's environment code needs an older MuJoCo and NumPy (about 3.2.7 and < 2
 runs in its own virtual environment, made on first use under ``$KITE_PEER_VENV`` (default
 ``~/.cache/kite-suite/peer-venv``) with pip; if that fails the section reports why and
 is skipped. Both sides are measured the same way: random actions from a fixed generator,
-env steps per second, and the raw-physics ceiling of the same compiled model (the
-recorded controls replayed with bare ``mj_step`` x substeps). Ours is
+env steps per second, and the raw-physics ceiling of the same compiled model (each step's
+controls replayed from its start state with bare ``mj_step`` x substeps, right after it).
+The peer runs as a server process; the two sides alternate chunks of steps. Ours is
 ``KITE/CubePick-ShadowHand-v0`` - the same hand model - at the peer's timestep (2 ms) and
 substeps (20), point clouds on.
 """
@@ -34,32 +35,29 @@ import json, sys, time, warnings
 warnings.filterwarnings("ignore")
 import numpy as np, mujoco, gymnasium as gym, gymnasium_robotics
 gym.register_envs(gymnasium_robotics)
-steps = int(sys.argv[1])
 env = gym.make("HandManipulateBlock-v1")
 env.reset(seed=0)
 env.action_space.seed(0)
 u = env.unwrapped
 model, data = u.model, u.data
-states, ctrls, elapsed = [], [], 0.0
 spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
-buf = np.empty(mujoco.mj_stateSize(model, spec))
-for _ in range(steps):
-    action = env.action_space.sample()
-    mujoco.mj_getState(model, data, buf, spec); states.append(buf.copy())
-    tic = time.perf_counter()
-    _, _, terminated, truncated, _ = env.step(action)
-    elapsed += time.perf_counter() - tic
-    ctrls.append(data.ctrl.copy())
-    if terminated or truncated:
-        env.reset()
+start = np.empty(mujoco.mj_stateSize(model, spec))
 replay = mujoco.MjData(model)
-raw = 0.0
-for state, ctrl in zip(states, ctrls):
-    mujoco.mj_setState(model, replay, state, spec); replay.ctrl[:] = ctrl
-    tic = time.perf_counter(); mujoco.mj_step(model, replay, nstep=u.n_substeps); raw += time.perf_counter() - tic
-print(json.dumps({"env_steps_per_s": steps / elapsed, "raw_physics_steps_per_s": steps / raw,
-                  "timestep": model.opt.timestep, "substeps": u.n_substeps, "mujoco": mujoco.__version__,
-                  "numpy": np.__version__}))
+print(json.dumps({"timestep": model.opt.timestep, "substeps": u.n_substeps, "mujoco": mujoco.__version__,
+                  "numpy": np.__version__}), flush=True)
+for line in sys.stdin:  # "<n>": step n times, answer the seconds; each step's raw physics replayed right after it
+    elapsed = raw = 0.0
+    for _ in range(int(line)):
+        action = env.action_space.sample()
+        mujoco.mj_getState(model, data, start, spec)
+        tic = time.perf_counter()
+        _, _, terminated, truncated, _ = env.step(action)
+        elapsed += time.perf_counter() - tic
+        mujoco.mj_setState(model, replay, start, spec); replay.ctrl[:] = data.ctrl
+        tic = time.perf_counter(); mujoco.mj_step(model, replay, nstep=u.n_substeps); raw += time.perf_counter() - tic
+        if terminated or truncated:
+            env.reset()
+    print(json.dumps({"step": elapsed, "raw": raw}), flush=True)
 """
 
 
@@ -77,66 +75,91 @@ def _ensure_venv() -> Path:
     return python
 
 
-def ours(steps: int, substeps: int = 20) -> dict[str, Any]:
-    env = gym.make(OURS, substeps=substeps)
-    u = env.unwrapped
-    env.reset(seed=0)
-    rng = np.random.default_rng(0)
-    low, high = env.action_space.low, env.action_space.high
-    cloud_rng = np.random.default_rng(0)
-    recorder = StepRecorder(u.model, u.data, {  # each replayed right after its live step
-        "raw": lambda m, d: mujoco.mj_step(m, d, nstep=substeps),
-        "fwd": mujoco.mj_fwdPosition,
-        "fwd_cloud": lambda m, d: (mujoco.mj_fwdPosition(m, d), u.caster.point_cloud(d, cloud_rng))})
-    for _ in range(steps):
-        _, _, terminated, truncated, _ = recorder.step(env, rng.uniform(low, high).astype(np.float32))
-        if terminated or truncated:
-            env.reset()
-    raw = recorder.reference_seconds["raw"]
-    cloud = recorder.reference_seconds["fwd_cloud"] - recorder.reference_seconds["fwd"]
-    env.close()
-    return {"env_steps_per_s": steps / recorder.step_seconds, "raw_physics_steps_per_s": steps / raw,
-            "point_cloud_ms": 1e3 * cloud / steps,
-            "env_steps_per_s_less_point_cloud": steps / (recorder.step_seconds - cloud),
-            "timestep": u.model.opt.timestep, "substeps": substeps, "mujoco": mujoco.__version__,
-            "numpy": np.__version__}
+class _Ours:
+    """Our side: ``KITE/CubePick-ShadowHand-v0`` at the peer's substeps under random actions,
+    stepped in chunks; each step's raw physics and point cloud replayed right after it."""
+
+    def __init__(self, substeps: int) -> None:
+        self.env = gym.make(OURS, substeps=substeps)
+        u = self.env.unwrapped
+        self.env.reset(seed=0)
+        self._rng = np.random.default_rng(0)
+        cloud_rng = np.random.default_rng(0)
+        self.recorder = StepRecorder(u.model, u.data, {
+            "raw": lambda m, d: mujoco.mj_step(m, d, nstep=substeps),
+            "fwd": mujoco.mj_fwdPosition,
+            "fwd_cloud": lambda m, d: (mujoco.mj_fwdPosition(m, d), u.caster.point_cloud(d, cloud_rng))})
+
+    def chunk(self, steps: int) -> dict[str, float]:
+        """Seconds of ``steps`` env steps (``step``), their raw physics and their point clouds."""
+        rec = self.recorder
+        before = (rec.step_seconds, dict(rec.reference_seconds))
+        low, high = self.env.action_space.low, self.env.action_space.high
+        for _ in range(steps):
+            _, _, terminated, truncated, _ = rec.step(self.env, self._rng.uniform(low, high).astype(np.float32))
+            if terminated or truncated:
+                self.env.reset()
+        spent = {k: rec.reference_seconds[k] - before[1][k] for k in rec.reference_seconds}
+        return {"step": rec.step_seconds - before[0], "raw": spent["raw"], "cloud": spent["fwd_cloud"] - spent["fwd"]}
 
 
-def _median(runs: list[dict[str, Any]]) -> dict[str, Any]:
-    out = dict(runs[0])
-    for key in ("env_steps_per_s", "raw_physics_steps_per_s", "point_cloud_ms", "env_steps_per_s_less_point_cloud"):
-        if key in out:
-            out[key] = float(np.median([r[key] for r in runs]))
-    return out
+def run(quick: bool = False, chunks: int | None = None, chunk_steps: int = 100) -> dict[str, Any]:
+    """The peer (in its own process) and ours alternate chunks of ``chunk_steps`` steps, so
+    the machine's drift (30 % or more within minutes) falls on both alike; ratios are of
+    the whole run's totals."""
+    chunks = chunks or (6 if quick else 30)
+    result: dict[str, Any] = {"ours": OURS, "peer": PEER_ENV, "chunks": chunks, "chunk_steps": chunk_steps}
+    child = None
+    try:
+        python = _ensure_venv()
+        child = subprocess.Popen([str(python), "-c", _CHILD], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                 stderr=subprocess.PIPE, text=True)
+        peer_info = json.loads(child.stdout.readline())
+    except (subprocess.SubprocessError, OSError, ValueError) as err:
+        detail = ""
+        if child is not None:  # it started but did not answer: its stderr says why
+            child.kill()
+            detail = child.communicate()[1][-300:]
+        result["skipped"] = f"peer environment unavailable ({type(err).__name__}: {err} {detail})".strip()
+        return result
+    ours = _Ours(substeps=int(peer_info["substeps"]))
+    peer_chunks, our_chunks = [], []
+    try:
+        for _ in range(chunks):
+            child.stdin.write(f"{chunk_steps}\n")
+            child.stdin.flush()
+            peer_chunks.append(json.loads(child.stdout.readline()))
+            our_chunks.append(ours.chunk(chunk_steps))
+    finally:
+        child.stdin.close()
+        child.wait(timeout=60)
+        ours.env.close()
+    u = ours.env.unwrapped
+    n = chunk_steps
 
+    def per_chunk(fn: Any) -> list[float]:
+        return [fn(o, p) for o, p in zip(our_chunks, peer_chunks)]
 
-def run(quick: bool = False, rounds: int | None = None) -> dict[str, Any]:
-    """Interleaved rounds of peer then ours; ratios are medians of the per-round ratios, so
-    the machine's drift between rounds cancels (it drifts by 30 % or more)."""
-    rounds = rounds or (3 if quick else 5)
-    steps = 200 if quick else 600
-    result: dict[str, Any] = {"ours": OURS, "peer": PEER_ENV, "rounds": rounds}
-    peer_runs, our_runs = [], []
-    for _ in range(rounds):
-        try:
-            python = _ensure_venv()
-            out = subprocess.run([str(python), "-c", _CHILD, str(steps)], check=True, capture_output=True,
-                                 text=True, timeout=900)
-            peer_runs.append(json.loads(out.stdout.strip().splitlines()[-1]))
-        except (subprocess.SubprocessError, OSError, ValueError, IndexError) as err:
-            detail = getattr(err, "stderr", "") or ""
-            result["skipped"] = f"peer environment unavailable ({type(err).__name__}: {err} {detail[-300:]})".strip()
-            return result
-        our_runs.append(ours(steps, substeps=int(peer_runs[-1]["substeps"])))
-    result["peer_figures"], result["our_figures"] = _median(peer_runs), _median(our_runs)
-    def ratio(ours_key: str, peer_key: str) -> float:
-        return float(np.median([o[ours_key] / p[peer_key] for o, p in zip(our_runs, peer_runs)]))
+    def total_rate(figures: list[dict[str, float]], key: str) -> float:
+        return n * len(figures) / sum(f[key] for f in figures)
 
-    result["env_speed_ratio"] = ratio("env_steps_per_s", "env_steps_per_s")
-    result["env_speed_ratio_less_point_cloud"] = ratio("env_steps_per_s_less_point_cloud", "env_steps_per_s")
-    result["raw_physics_ratio"] = ratio("raw_physics_steps_per_s", "raw_physics_steps_per_s")
-    result["env_speed_ratio_all_rounds"] = [o["env_steps_per_s"] / p["env_steps_per_s"]
-                                            for o, p in zip(our_runs, peer_runs)]
+    result["peer_figures"] = {"env_steps_per_s": total_rate(peer_chunks, "step"),
+                              "raw_physics_steps_per_s": total_rate(peer_chunks, "raw"), **peer_info}
+    result["our_figures"] = {"env_steps_per_s": total_rate(our_chunks, "step"),
+                             "raw_physics_steps_per_s": total_rate(our_chunks, "raw"),
+                             "point_cloud_ms": 1e3 * sum(o["cloud"] for o in our_chunks) / (n * chunks),
+                             "timestep": u.model.opt.timestep, "substeps": int(peer_info["substeps"]),
+                             "mujoco": mujoco.__version__, "numpy": np.__version__}
+    def total(figures: list[dict[str, float]], fn: Any) -> float:
+        return sum(fn(f) for f in figures)
+
+    # ratios of whole-run totals: the chunks alternate, so drift falls on both sides alike, and
+    # totals do not let one chunk's harder contacts on one side stand for the run
+    result["env_speed_ratio"] = total(peer_chunks, lambda f: f["step"]) / total(our_chunks, lambda f: f["step"])
+    result["env_speed_ratio_less_point_cloud"] = (total(peer_chunks, lambda f: f["step"])
+                                                  / total(our_chunks, lambda f: f["step"] - f["cloud"]))
+    result["raw_physics_ratio"] = total(peer_chunks, lambda f: f["raw"]) / total(our_chunks, lambda f: f["raw"])
+    result["env_speed_ratio_per_chunk"] = per_chunk(lambda o, p: p["step"] / o["step"])
     return result
 
 
@@ -150,12 +173,13 @@ def format_table(r: dict[str, Any]) -> str:
                      f"{f['env_steps_per_s'] / f['raw_physics_steps_per_s']:>9.2f}  mujoco {f['mujoco']}, "
                      f"numpy {f['numpy']}")
     ours_f = r["our_figures"]
+    spread = np.percentile(r["env_speed_ratio_per_chunk"], [10, 90])
     lines.append(f"ours / peer env steps/s: {r['env_speed_ratio']:.2f}x (timestep "
                  f"{ours_f['timestep']} s, {ours_f['substeps']} substeps, random actions, "
-                 f"median of {r['rounds']} interleaved rounds' ratios, each round "
-                 f"{', '.join(f'{x:.2f}' for x in r['env_speed_ratio_all_rounds'])}); "
+                 f"{r['chunks']} alternating chunks of {r['chunk_steps']} steps per side, whole-run totals; "
+                 f"10-90 % of the chunks' own ratios {spread[0]:.2f}-{spread[1]:.2f}); "
                  f"raw physics ours / peer {r['raw_physics_ratio']:.2f}x")
-    lines.append(f"our point cloud costs {ours_f['point_cloud_ms']:.2f} ms per step (replayed on the same states); "
+    lines.append(f"our point cloud costs {ours_f['point_cloud_ms']:.2f} ms per step (replayed right after each step); "
                  f"without it ours / peer would be {r['env_speed_ratio_less_point_cloud']:.2f}x (the peer has no "
                  f"point cloud)")
     return "\n".join(lines)
