@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Callable
 
 import mujoco
 import numpy as np
@@ -230,17 +231,18 @@ class RayCaster:
             plan.append((k, dirs, rays, min(self.max_depth, math.sqrt(far2) * (1 + 1e-9))))
         return plan
 
-    def _cast_into_buffers(self, data: mujoco.MjData) -> int:
+    def _cast_into_buffers(self, data: mujoco.MjData, multi_ray: Callable[..., None] = mujoco.mj_multiRay) -> int:
         """Casts :meth:`ray_plan`; fills the first ``count`` entries of the ray / geom id /
-        distance buffers and returns ``count``."""
+        distance buffers (geom ids of the ray scene) and returns ``count``. (``multi_ray``
+        lets the benchmark time the C calls alone.)"""
         count = 0
         plan = self.ray_plan(data)
         model, target, groups = self.rays.model, self.rays.pose(data), self.rays.groups
         for k, dirs, rays, cutoff in plan:
             end = count + len(rays)
             self._ray_buf[count:end] = rays
-            mujoco.mj_multiRay(model, target, self._origins[k], dirs, groups, 1, -1,
-                               self._geomid_buf[count:end], self._dist_buf[count:end], None, len(rays), cutoff)
+            multi_ray(model, target, self._origins[k], dirs, groups, 1, -1,
+                      self._geomid_buf[count:end], self._dist_buf[count:end], None, len(rays), cutoff)
             count = end
         return count
 

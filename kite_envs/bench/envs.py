@@ -28,72 +28,56 @@ from kite_envs.sensing import RayCaster
 
 
 class StepRecorder:
-    """Times ``env.step`` calls and keeps, per step, the physics state before it and the
-    servo targets after it, so the same physics can be replayed bare on the same model.
-
-    ``references`` (name -> ``fn(model, data)``) are replayed right after every live step,
-    on a separate ``MjData`` set to that step's start state and targets, and timed there
-    (into ``reference_seconds[name]``; a reference that returns a number has that number
-    counted instead, for when only part of its work is to be timed). Pairing every step
-    with its references, a millisecond apart, lets the machine's drift fall on both alike.
-    """
+    """Times ``env.step`` calls and, right after each, replays ``references`` (name ->
+    ``fn(model, data)``) on a separate ``MjData`` set to that step's start state and servo
+    targets, timing them into ``reference_seconds[name]`` (a reference that returns a
+    number has that number counted instead, for when only part of its work is to be
+    timed). Pairing every step with its references, a millisecond apart, lets the
+    machine's drift fall on both alike."""
 
     SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
 
     def __init__(self, model: mujoco.MjModel, data: mujoco.MjData,
-                 references: dict[str, Callable[[mujoco.MjModel, mujoco.MjData], Any]] | None = None) -> None:
+                 references: dict[str, Callable[[mujoco.MjModel, mujoco.MjData], Any]]) -> None:
         self.model, self.data = model, data
+        self.steps = 0
         self.step_seconds = 0.0
-        self.starts: list[np.ndarray] = []
-        self.ctrls: list[np.ndarray] = []
-        self.references = dict(references or {})
+        self.references = dict(references)
         self.reference_seconds = dict.fromkeys(self.references, 0.0)
-        self._buffer = np.empty(mujoco.mj_stateSize(model, self.SPEC))
+        self._start = np.empty(mujoco.mj_stateSize(model, self.SPEC))
         self._replay_data = mujoco.MjData(model)
 
     def step(self, env: gym.Env, action: Any) -> tuple:
-        mujoco.mj_getState(self.model, self.data, self._buffer, self.SPEC)
-        start = self._buffer.copy()
+        mujoco.mj_getState(self.model, self.data, self._start, self.SPEC)
         tic = time.perf_counter()
         result = env.step(action)
         self.step_seconds += time.perf_counter() - tic
-        ctrl = self.data.ctrl.copy()
-        self.starts.append(start)
-        self.ctrls.append(ctrl)
+        self.steps += 1
+        replay = self._replay_data
         for name, fn in self.references.items():
-            self.reference_seconds[name] += self._time(fn, start, ctrl, self._replay_data)
+            mujoco.mj_setState(self.model, replay, self._start, self.SPEC)
+            replay.ctrl[:] = self.data.ctrl
+            tic = time.perf_counter()
+            counted = fn(self.model, replay)
+            elapsed = time.perf_counter() - tic
+            self.reference_seconds[name] += float(counted) if isinstance(counted, float) else elapsed
         return result
-
-    def _time(self, fn: Callable, start: np.ndarray, ctrl: np.ndarray, data: mujoco.MjData) -> float:
-        mujoco.mj_setState(self.model, data, start, self.SPEC)
-        data.ctrl[:] = ctrl
-        tic = time.perf_counter()
-        counted = fn(self.model, data)
-        elapsed = time.perf_counter() - tic
-        return float(counted) if isinstance(counted, float) else elapsed
-
-    def replay(self, fn: Any) -> float:
-        """Seconds ``fn(model, data)`` takes summed over the recorded steps (state restored each time)."""
-        data = mujoco.MjData(self.model)
-        return sum(self._time(fn, start, ctrl, data) for start, ctrl in zip(self.starts, self.ctrls))
 
 
 def ray_casting_seconds(caster: RayCaster, data: mujoco.MjData) -> tuple[float, int, int]:
     """(seconds spent inside ``mj_multiRay``, rays cast, rays whose first hit is an object)
     for exactly the calls the env's sensor makes in this state: the sensor's C floor,
     what is left of the point cloud with no Python around it."""
-    total, cast, hits = 0.0, 0, 0
-    scene = caster.rays
-    target = scene.pose(data)
-    for k, dirs, rays, cutoff in caster.ray_plan(data):
-        geomid, dist = np.empty(len(rays), np.int32), np.empty(len(rays))
+    seconds = [0.0]
+
+    def timed_multi_ray(*args: Any) -> None:
         tic = time.perf_counter()
-        mujoco.mj_multiRay(scene.model, target, caster._origins[k], dirs, scene.groups, 1, -1, geomid, dist, None,
-                           len(rays), cutoff)
-        total += time.perf_counter() - tic
-        cast += len(rays)
-        hits += int(caster._ray_is_object[geomid].sum())
-    return total, cast, hits
+        mujoco.mj_multiRay(*args)
+        seconds[0] += time.perf_counter() - tic
+
+    cast = caster._cast_into_buffers(data, multi_ray=timed_multi_ray)
+    hits = int(caster._ray_is_object[caster._geomid_buf[:cast]].sum())
+    return seconds[0], cast, hits
 
 
 def _episode_seconds(env: gym.Env, expert: Any, seed: int, rng: np.random.Generator) -> dict[str, float]:
@@ -122,7 +106,7 @@ def _episode_seconds(env: gym.Env, expert: Any, seed: int, rng: np.random.Genera
         obs, _, terminated, truncated, _ = recorder.step(env, expert.act(obs))
         done = terminated or truncated
     t = recorder.reference_seconds
-    return {"steps": len(recorder.starts), "step": recorder.step_seconds, "physics": t["physics"], "fwd": t["fwd"],
+    return {"steps": recorder.steps, "step": recorder.step_seconds, "physics": t["physics"], "fwd": t["fwd"],
             "cloud": t["fwd_cloud"] - t["fwd"], "contacts": t["fwd_contacts"] - t["fwd"], "rays": t["rays"], **counts}
 
 

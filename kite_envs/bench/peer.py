@@ -135,31 +135,22 @@ def run(quick: bool = False, chunks: int | None = None, chunk_steps: int = 100) 
         child.wait(timeout=60)
         ours.env.close()
     u = ours.env.unwrapped
-    n = chunk_steps
-
-    def per_chunk(fn: Any) -> list[float]:
-        return [fn(o, p) for o, p in zip(our_chunks, peer_chunks)]
-
-    def total_rate(figures: list[dict[str, float]], key: str) -> float:
-        return n * len(figures) / sum(f[key] for f in figures)
-
-    result["peer_figures"] = {"env_steps_per_s": total_rate(peer_chunks, "step"),
-                              "raw_physics_steps_per_s": total_rate(peer_chunks, "raw"), **peer_info}
-    result["our_figures"] = {"env_steps_per_s": total_rate(our_chunks, "step"),
-                             "raw_physics_steps_per_s": total_rate(our_chunks, "raw"),
-                             "point_cloud_ms": 1e3 * sum(o["cloud"] for o in our_chunks) / (n * chunks),
+    steps = chunk_steps * chunks
+    peer_total = {key: sum(c[key] for c in peer_chunks) for key in ("step", "raw")}  # seconds
+    our_total = {key: sum(c[key] for c in our_chunks) for key in ("step", "raw", "cloud")}
+    result["peer_figures"] = {"env_steps_per_s": steps / peer_total["step"],
+                              "raw_physics_steps_per_s": steps / peer_total["raw"], **peer_info}
+    result["our_figures"] = {"env_steps_per_s": steps / our_total["step"],
+                             "raw_physics_steps_per_s": steps / our_total["raw"],
+                             "point_cloud_ms": 1e3 * our_total["cloud"] / steps,
                              "timestep": u.model.opt.timestep, "substeps": int(peer_info["substeps"]),
                              "mujoco": mujoco.__version__, "numpy": np.__version__}
-    def total(figures: list[dict[str, float]], fn: Any) -> float:
-        return sum(fn(f) for f in figures)
-
     # ratios of whole-run totals: the chunks alternate, so drift falls on both sides alike, and
     # totals do not let one chunk's harder contacts on one side stand for the run
-    result["env_speed_ratio"] = total(peer_chunks, lambda f: f["step"]) / total(our_chunks, lambda f: f["step"])
-    result["env_speed_ratio_less_point_cloud"] = (total(peer_chunks, lambda f: f["step"])
-                                                  / total(our_chunks, lambda f: f["step"] - f["cloud"]))
-    result["raw_physics_ratio"] = total(peer_chunks, lambda f: f["raw"]) / total(our_chunks, lambda f: f["raw"])
-    result["env_speed_ratio_per_chunk"] = per_chunk(lambda o, p: p["step"] / o["step"])
+    result["env_speed_ratio"] = peer_total["step"] / our_total["step"]
+    result["env_speed_ratio_less_point_cloud"] = peer_total["step"] / (our_total["step"] - our_total["cloud"])
+    result["raw_physics_ratio"] = peer_total["raw"] / our_total["raw"]
+    result["env_speed_ratio_per_chunk"] = [p["step"] / o["step"] for o, p in zip(our_chunks, peer_chunks)]
     return result
 
 

@@ -3,8 +3,8 @@
 Each point: ms per ``env.step`` under random joint targets (fixed generator; the best of
 15 interleaved rounds of 50 steps, 3 of 40 with ``--quick``: many short rounds give the
 best-of a better chance to land in a quiet moment of this drifting machine), and the
-point cloud's share of it. Writes a PNG
-plot (``docs/images/bench_scaling.png``; needs matplotlib).
+point cloud's share of it. Writes a PNG plot (``docs/images/bench_scaling.png``; needs
+matplotlib).
 """
 
 from __future__ import annotations

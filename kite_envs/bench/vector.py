@@ -23,7 +23,8 @@ section also reports E[max of two step times] / E[step time] from the single env
 A last figure separates the workers' own speed from the cost of keeping them in step:
 the mean time of ``step`` inside the workers over its mean time in a lone env (1.0 if
 two lock-step workers cost nothing but pipes and waiting), for ours, the bare physics
-and the falling box.
+and the falling box; and a timeline of the bare physics' lock-step steps (the send, the
+later worker's start, the slower worker's step, the results), from ``StepClock`` stamps.
 """
 
 from __future__ import annotations
@@ -304,7 +305,7 @@ def run(quick: bool = False, env_id: str = ENV_ID, rounds: int | None = None) ->
         record("kite", _lockstep(make, steps, step_times))
         figures.setdefault("independent", []).append(_independent_processes(env_id, steps))
         record("physics", _lockstep(_make_physics_only(env_id), steps))
-        timelines.append(_lockstep_timeline(lambda: gym.wrappers.TimeLimit(PhysicsOnlyEnv(env_id), 100), steps))
+        timelines.append(_lockstep_timeline(_make_physics_only(env_id), steps))
         physics_steps = _stand_in_steps_for(1.0 / figures["kite_single"][-1], num_actions)
         record("stand_in", _lockstep(_make_stand_in(physics_steps, num_actions), steps))
         record("payload", _lockstep(_make_stand_in(physics_steps, num_actions, payload), steps))
