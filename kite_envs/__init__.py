@@ -19,7 +19,7 @@ from kite_envs.registration import _install_unknown_id_message, env_ids, registe
 from kite_envs.tasks import TASKS
 
 __all__ = ["Embodiment", "RobotFileError", "TASKS", "embodiments", "env_ids", "make_expert", "register_embodiment"]
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 
 
 def register_embodiment(path: str | Path, name: str | None = None, *, root_link: str | None = None,

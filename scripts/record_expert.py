@@ -1,7 +1,7 @@
 """Record scripted-expert episodes as an mp4 and a PNG strip of frames.
 
     MUJOCO_GL=egl python scripts/record_expert.py --task CubePick --embodiment WujiHand --seed 0
-    MUJOCO_GL=egl python scripts/record_expert.py --all        # one episode per task, Gripper and WujiHand
+    MUJOCO_GL=egl python scripts/record_expert.py --all        # one episode per task on two robots (ALL_CELLS)
 
 Writes ``docs/media/<Task>-<Embodiment>.mp4`` and ``...-strip.png`` (6 frames spread
 over the episode). Needs the ``render`` extra (imageio, imageio-ffmpeg).
@@ -20,6 +20,10 @@ import imageio.v3 as iio  # noqa: E402
 import numpy as np  # noqa: E402
 
 import kite_envs  # noqa: E402
+
+#: ``--all``: per task, a source and a target of the paper's transfer settings
+ALL_CELLS = (("CubePick", "Gripper"), ("CubePick", "WujiHand"), ("KeyboardPress", "WujiHand"),
+             ("KeyboardPress", "Composite"), ("BottlePump", "WujiHand"), ("BottlePump", "Composite"))
 
 
 def record(task: str, embodiment: str, seed: int, out: Path, strip_frames: int = 6,
@@ -52,11 +56,10 @@ def main() -> None:
     parser.add_argument("--task", default="CubePick", choices=list(kite_envs.TASKS))
     parser.add_argument("--embodiment", default="Gripper")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--all", action="store_true", help="every task with the Gripper and the WujiHand")
+    parser.add_argument("--all", action="store_true", help="every task on two robots: " + ", ".join(f"{t}-{e}" for t, e in ALL_CELLS))
     parser.add_argument("--out", default="docs/media")
     args = parser.parse_args()
-    jobs = ([(t, e) for t in kite_envs.TASKS for e in ("Gripper", "WujiHand")] if args.all
-            else [(args.task, args.embodiment)])
+    jobs = list(ALL_CELLS) if args.all else [(args.task, args.embodiment)]
     for task, embodiment in jobs:
         video, strip, success = record(task, embodiment, args.seed, Path(args.out))
         print(f"{task}-{embodiment} seed {args.seed}: success={success}  {video}  {strip}")
