@@ -13,8 +13,10 @@ An agent is made for one environment and then plays any number of its episodes::
 
 Names are looked up case-insensitively in this order:
 
-1. the built-ins ``expert`` (the privileged scripted expert) and ``random`` (uniform joint
-   targets, seeded by the episode seed);
+1. the built-ins ``expert`` (the privileged scripted expert), ``random`` (uniform joint
+   targets, seeded by the episode seed), ``kite`` and ``kite-paper`` (the KITE agent, with
+   and without the decoder's FK refinement) and ``oracle`` (the true intent of a replayed
+   source expert through the target's decoder; privileged);
 2. names added in this process with :func:`register_agent` (not seen by worker processes:
    use 3 or 4 for anything ``kite-eval --workers N`` should find);
 3. the entry-point group ``kite_agents.agents`` of installed packages, e.g. in a
@@ -43,6 +45,9 @@ ENTRY_POINT_GROUP = "kite_agents.agents"
 _BUILTIN: dict[str, str] = {
     "expert": "kite_agents.builtin:ExpertAgent",
     "random": "kite_agents.builtin:RandomAgent",
+    "kite": "kite_agents.kite:KiteAgent",
+    "kite-paper": "kite_agents.kite:make_kite_paper",
+    "oracle": "kite_agents.oracle:OracleAgent",
 }
 _REGISTERED: dict[str, Callable[..., "Agent"]] = {}
 

@@ -1,6 +1,7 @@
 """Test settings: headless rendering unless the caller chose a GL backend."""
 
 import os
+import tempfile
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
@@ -9,3 +10,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 # hold-and-press search finds no plan that works for the Shadow hand: its fingers press the
 # pump head about halfway.
 EXPERT_KNOWN_GAPS = {"KITE/BottlePump-ShadowHand-v0": "no verified hold-and-press plan for the Shadow hand yet"}
+
+# KITE checkpoints: the tests use the ones shipped in the package, never a developer's own
+# (kite-train writes to $KITE_DATA_DIR/checkpoints, which is searched first).
+os.environ["KITE_DATA_DIR"] = tempfile.mkdtemp(prefix="kite-test-data-")

@@ -1,0 +1,80 @@
+"""The KITE agent: z_t = pi(o_t, z_{t-1}); action = D_target(q_t, z_t).
+
+``kite`` decodes with the FK refinement (:class:`kite_agents.models.IntentDecoder`);
+``kite-paper`` uses the decoder's output as is, as the paper does. The policy sees only
+the object point cloud and its part flags (``point_cloud``, ``point_features``) and its
+own previous latent; the decoder sees the joint state (``qpos``) and the intent.
+
+Sources default to the grid's: CubePick from the Gripper, KeyboardPress and BottlePump
+from the WujiHand. Policy, encoder and the target's decoder load from the shipped or
+user checkpoints (:mod:`kite_agents.checkpoints`).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch
+
+import kite_envs
+from kite_agents.canonical import empty_patches
+from kite_agents.checkpoints import combined_digest
+from kite_agents.models import load_decoder, load_encoder, load_policy
+
+DEFAULT_SOURCE = {"CubePick": "Gripper", "KeyboardPress": "WujiHand", "BottlePump": "WujiHand"}
+POLICY_POINTS = 256  # points of the cloud pi reads per step (a seeded subset; it was trained on 256)
+
+
+def canonical_source(task: str, source: str | None) -> str:
+    if source is None:
+        return DEFAULT_SOURCE[task]
+    return kite_envs.embodiments.load(source).name
+
+
+class KiteAgent:
+    """KITE zero-shot: a source-trained intent policy, the target's kinematic decoder."""
+
+    name = "kite"
+    privileged = False
+
+    def __init__(self, env: Any, *, source: str | None = None, refine: bool = True) -> None:
+        base = env.unwrapped
+        self.task = base.task.name
+        self.source = canonical_source(self.task, source)
+        self.embodiment = base.embodiment
+        self.encoder, _readout, encoder_digest = load_encoder()
+        self.policy, meta, policy_digest = load_policy(self.task, self.source, encoder_digest)
+        self.decoder = load_decoder(self.embodiment, refine=refine)
+        self.version = f"{kite_envs.__version__}+{meta.get('kite_version', '?')}"
+        self.checkpoint = combined_digest([encoder_digest, policy_digest, self.decoder.digest])
+        if not refine:
+            self.name = "kite-paper"
+        with torch.no_grad():
+            self._z_empty = self.encoder(torch.from_numpy(empty_patches((1,))))
+        self._z = self._z_empty
+        self._rng = np.random.default_rng(0)
+
+    def reset(self, seed: int) -> None:
+        self._z = self._z_empty
+        self._rng = np.random.default_rng(seed)
+        self.decoder.reset()
+
+    @torch.no_grad()
+    def intent(self, observation: dict[str, np.ndarray]) -> torch.Tensor:
+        """z_t from the cloud and z_{t-1} (updates the agent's latent)."""
+        points, features = observation["point_cloud"], observation["point_features"]
+        pick = self._rng.choice(len(points), size=min(POLICY_POINTS, len(points)), replace=False)
+        p = torch.as_tensor(points[pick], dtype=torch.float32)[None]
+        f = torch.as_tensor(features[pick], dtype=torch.float32)[None]
+        self._z = self.policy(p, f, self._z, self.encoder)
+        return self._z[0]
+
+    def act(self, observation: dict[str, np.ndarray]) -> np.ndarray:
+        z = self.intent(observation)
+        return self.decoder.decode(observation["qpos"], z).astype(np.float32)
+
+
+def make_kite_paper(env: Any, *, source: str | None = None) -> KiteAgent:
+    """``kite-paper``: KITE with the decoder's output as is (no FK refinement)."""
+    return KiteAgent(env, source=source, refine=False)

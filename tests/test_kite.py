@@ -1,0 +1,192 @@
+"""The KITE agent's parts: canonical contacts, E, decoders, labels, checkpoints, wrappers, agents."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+from gymnasium.utils.env_checker import check_env
+
+import kite_envs
+from kite_agents import checkpoints
+from kite_agents.canonical import MAX_PATCHES, canonicalize, shifted
+from kite_agents.checkpoints import CheckpointError
+from kite_agents.encoder import ContactEncoder
+from kite_agents.interface import MissingCheckpointError, make_agent
+from kite_agents.labels import SQUEEZE, STANDOFF_MAX, STANDOFF_RATE, episode_labels
+from kite_agents.models import load_decoder, load_encoder
+from kite_agents.synthetic import SyntheticIntents
+from kite_agents.train_decoders import report
+from kite_agents.wrappers import IntentAction, ProprioceptionFree
+from kite_envs.embodiments.examples import three_finger_urdf
+
+
+def _pad_contacts(rng: np.random.Generator, centre: np.ndarray, normal: np.ndarray, count: int) -> tuple:
+    """``count`` contact points spread over a 2 cm square pad around ``centre``."""
+    tangent = np.cross(normal, [0.0, 0.0, 1.0]) if abs(normal[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
+    tangent /= np.linalg.norm(tangent)
+    other = np.cross(normal, tangent)
+    offsets = rng.uniform(-0.01, 0.01, size=(count, 2))
+    points = centre + offsets[:, :1] * tangent + offsets[:, 1:] * other
+    return points, np.repeat(normal[None], count, axis=0)
+
+
+def _pinch(rng: np.random.Generator, count: int) -> tuple[np.ndarray, np.ndarray]:
+    left = _pad_contacts(rng, np.array([0.025, 0.0, 0.025]), np.array([1.0, 0.0, 0.0]), count)
+    right = _pad_contacts(rng, np.array([-0.025, 0.0, 0.025]), np.array([-1.0, 0.0, 0.0]), count)
+    return np.concatenate([left[0], right[0]]), np.concatenate([left[1], right[1]])
+
+
+def test_canonical_patches_ignore_how_many_points_made_the_contact():
+    rng = np.random.default_rng(0)
+    dense = canonicalize(*_pinch(rng, 40))
+    sparse = canonicalize(*_pinch(rng, 3))
+    assert dense[:, 7].sum() == sparse[:, 7].sum() == 2  # one patch per pad, whatever the density
+    order = lambda p: p[np.argsort(p[:, 0])]  # noqa: E731
+    assert np.abs(order(dense[:2])[:, :6] - order(sparse[:2])[:, :6]).max() < 0.01  # centroid within 1 cm, same normal
+    assert canonicalize(np.zeros((0, 3)), np.zeros((0, 3)))[:, 7].sum() == 0
+
+
+def test_encoder_is_permutation_invariant_and_robust_to_cardinality():
+    encoder, _readout, _ = load_encoder()
+    patches = torch.from_numpy(SyntheticIntents(kite_envs.embodiments.load("AllegroHand"), seed=3).sample(64).patches)
+    shuffled = patches[:, torch.randperm(MAX_PATCHES)]
+    with torch.no_grad():
+        assert torch.allclose(encoder(patches), encoder(shuffled), atol=1e-5)
+        rng = np.random.default_rng(1)
+        z_dense = encoder(torch.from_numpy(canonicalize(*_pinch(rng, 40)))[None])
+        z_sparse = encoder(torch.from_numpy(canonicalize(*_pinch(rng, 3)))[None])
+        moved = canonicalize(*_pinch(rng, 40))
+        moved[:2, 0] += 0.05  # the same pinch 5 cm away: a different intent
+        z_moved = encoder(torch.from_numpy(moved)[None])
+    assert (z_dense - z_sparse).norm() < 0.25 * (z_dense - z_moved).norm()
+
+
+def test_synthetic_targets_move_only_the_joints_of_the_touched_links():
+    allegro = kite_envs.embodiments.load("AllegroHand")
+    batch = SyntheticIntents(allegro, seed=0).sample(256)
+    assert batch.mask[:, :6].all()  # the wrist moves every point
+    np.testing.assert_allclose(batch.target[~batch.mask], batch.q_t[~batch.mask])
+    np.testing.assert_allclose(batch.target[batch.mask], batch.q_c[batch.mask], atol=1e-6)
+    # The chosen patch seeds lie on the robot at q_c: FK reproduces them.
+    points, _ = allegro.fk(batch.q_c.astype(np.float64))
+    rows, slots = np.nonzero(batch.points >= 0)
+    seeds = points[rows, batch.points[rows, slots]]
+    assert np.linalg.norm(seeds - batch.patches[rows, slots, :3], axis=-1).max() < 0.02
+
+
+def test_shipped_decoder_beats_the_identity_map_on_held_out_intents():
+    allegro = kite_envs.embodiments.load("AllegroHand")
+    encoder, readout, _ = load_encoder()
+    decoder = load_decoder(allegro)
+    figures = report(allegro, encoder, readout, decoder.decoder, samples=300, refined_samples=20)
+    assert figures["decoder"]["median_mm"] < 0.4 * figures["identity"]["median_mm"]
+    assert figures["decoder_refined"]["median_mm"] < 0.25 * figures["identity"]["median_mm"]
+
+
+def test_labels_squeeze_in_contact_and_stand_off_before_it():
+    frames = np.zeros((10, MAX_PATCHES, 8), dtype=np.float32)
+    touch = canonicalize(*_pinch(np.random.default_rng(0), 5))
+    frames[6:] = touch  # contact from frame 6 on
+    labels = episode_labels(frames)
+    inward = shifted(touch, -SQUEEZE)
+    np.testing.assert_allclose(labels[4], inward, atol=1e-6)  # two frames ahead: already squeezing
+    np.testing.assert_allclose(labels[9], inward, atol=1e-6)  # the episode's end: the last contacts
+    gap = [abs(labels[t, 0, 0]) - abs(touch[0, 0]) for t in range(4)]  # the pads lie on x = +-2.5 cm
+    for t in range(4):  # out of the object, closing in at STANDOFF_RATE per frame to contact
+        assert gap[t] == pytest.approx(min(STANDOFF_MAX, STANDOFF_RATE * (6 - t)), abs=1e-6)
+
+
+def test_checkpoints_refuse_altered_and_unlisted_files(tmp_path, monkeypatch):
+    shipped = checkpoints.find(checkpoints.ENCODER_FILE)
+    assert shipped is not None and shipped.parent == checkpoints.SHIPPED_DIR
+    folder = tmp_path / "checkpoints"
+    folder.mkdir()
+    shutil.copy(shipped, folder / shipped.name)
+    shutil.copy(shipped.parent / checkpoints.MANIFEST, folder / checkpoints.MANIFEST)
+    groups, meta, digest = checkpoints.load(folder / shipped.name)
+    assert "encoder" in groups and digest == checkpoints.sha256(shipped)
+    data = bytearray((folder / shipped.name).read_bytes())
+    data[-100] ^= 0xFF
+    (folder / shipped.name).write_bytes(bytes(data))
+    with pytest.raises(CheckpointError, match="altered"):
+        checkpoints.load(folder / shipped.name)
+    (folder / "stranger.safetensors").write_bytes(shipped.read_bytes())
+    with pytest.raises(CheckpointError, match="not listed"):
+        checkpoints.load(folder / "stranger.safetensors")
+
+
+def test_missing_policy_names_the_training_command(tmp_path, monkeypatch):
+    monkeypatch.setenv("KITE_DATA_DIR", str(tmp_path))
+    monkeypatch.setattr(checkpoints, "SHIPPED_DIR", tmp_path / "nothing")
+    env = gym.make("KITE/CubePick-AllegroHand-v0")
+    with pytest.raises(MissingCheckpointError, match="kite-train decoders"):
+        make_agent("kite", env, source="Gripper")
+
+
+def test_intent_wrappers_pass_gymnasiums_checker():
+    env = ProprioceptionFree(IntentAction(gym.make("KITE/KeyboardPress-BarrettHand-v0")))
+    assert "qpos" not in env.observation_space.spaces
+    assert env.action_space.shape == (64,)
+    check_env(env, skip_render_check=True)
+    env.reset(seed=10_000_000)
+    with pytest.raises(ValueError, match="expected"):
+        env.step(np.zeros(3, dtype=np.float32))
+    with pytest.raises(ValueError, match="NaN"):
+        env.step(np.full(64, np.nan, dtype=np.float32))
+
+
+def _episode(agent_name: str, env_id: str, seed: int, steps: int) -> tuple[float, bool]:
+    env = gym.make(env_id, reward_type="dense")
+    agent = make_agent(agent_name, env)
+    obs, _ = env.reset(seed=seed)
+    agent.reset(seed)
+    total, success = 0.0, False
+    for _ in range(steps):
+        obs, reward, terminated, truncated, info = env.step(agent.act(obs))
+        total += float(reward)
+        success |= bool(info["is_success"])
+        if terminated or truncated:
+            break
+    return total, success
+
+
+def test_kite_with_shipped_checkpoints_beats_random_and_repeats_itself():
+    env_id, seed = "KITE/KeyboardPress-AllegroHand-v0", 10_000_000
+    kite = _episode("kite", env_id, seed, 40)
+    random = _episode("random", env_id, seed, 40)
+    assert kite[0] > random[0]
+    assert _episode("kite", env_id, seed, 40) == kite  # same seed, same episode
+
+
+def test_new_robot_decoder_trains_from_its_file_and_is_found_again(tmp_path, monkeypatch):
+    monkeypatch.setenv("KITE_DATA_DIR", str(tmp_path / "data"))
+    urdf = three_finger_urdf(tmp_path)
+    done = subprocess.run([sys.executable, "-m", "kite_agents.train_cli", "decoders", "--embodiment-file", str(urdf),
+                           "--name", "TestTriHand", "--steps", "30", "--report-samples", "0"],
+                          capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-2000:]
+    robot = kite_envs.embodiments.load(urdf, name="TestTriHand")
+    written = checkpoints.user_dir() / checkpoints.decoder_file(robot)
+    assert written.exists()
+    decoder = load_decoder(robot)
+    q = decoder.decode(robot.clip(np.zeros(robot.num_joints)), torch.zeros(64))
+    assert q.shape == (robot.num_joints,) and np.all(np.isfinite(q))
+    assert (tmp_path / "data" / "checkpoints" / "decoders-curve.png").exists() or "no plot" in done.stdout
+
+
+def test_kite_train_refuses_bad_requests_with_reasons(capsys):
+    from kite_agents import train_cli
+
+    with pytest.raises(SystemExit, match="at most|1..800"):
+        train_cli.main(["policy", "--task", "CubePick", "--source", "Gripper", "--demos", "801"])
+    with pytest.raises(SystemExit, match="unknown task"):
+        train_cli.main(["policy", "--task", "Juggle", "--source", "Gripper", "--demos", "5"])
+    assert train_cli.main(["decoders", "--embodiments", "NoSuchHand", "--steps", "1"]) == 2
+    assert "NoSuchHand" in capsys.readouterr().err
