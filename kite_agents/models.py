@@ -91,7 +91,7 @@ def load_decoder(embodiment: Embodiment, refine: bool = True) -> IntentDecoder:
     name = checkpoints.decoder_file(embodiment)
     path = checkpoints.find(name)
     if path is None:
-        source = getattr(embodiment, "source_path", None)
+        source = getattr(embodiment, "source", None)
         hint = f"kite-train decoders --embodiment-file {source}" if source else \
             f"kite-train decoders --embodiments {embodiment.name}"
         raise _missing(f"(decoder {name})", hint)
