@@ -29,6 +29,7 @@ OPPOSE_WEIGHT = 0.05  # m per unit of (1 - cos) / 2 between a squeezing point's 
 CLEAR_RADIUS = 0.08  # m: template points of unassigned links this close (across the normal) to a poke ...
 CLEARANCE = 0.012  # m: ... must stay this far out along its normal: touch there with the chosen link only
 CLEAR_FADE = 0.01  # m: the clearance fades out over the last centimetre of the radius
+SQUEEZE_CLEARANCE = 0.005  # m: other links stay this far outside the cylinder joining a pinch's two contacts
 CLOSING_STEP = 0.05
 PROXIMAL_PENALTY = 0.03  # m added to the cost of points on non-distal links: contacts go to fingertips and pads first
 PAIR_SEARCH_ITERS = 8
@@ -156,6 +157,9 @@ def realise(embodiment: Embodiment, q_start: np.ndarray, patches: np.ndarray, *,
     want_p = patches[present, :3].astype(np.float64)
     want_n = patches[present, 3:6].astype(np.float64)
     pokes = present & ~squeezed(patches)  # a squeeze's other links may wrap around the object
+    normals_present = want_n
+    pairs = [(i, j) for i in range(len(want_p)) for j in range(i + 1, len(want_p))
+             if float(normals_present[i] @ normals_present[j]) < -0.5]  # opposing pairs, indices among the present
     poke_p, poke_n = patches[pokes, :3].astype(np.float64), patches[pokes, 3:6].astype(np.float64)
 
     closing = closing_directions(embodiment, embodiment.clip(q_start)) if squeezed(patches).any() else None
@@ -180,8 +184,21 @@ def realise(embodiment: Embodiment, q_start: np.ndarray, patches: np.ndarray, *,
         across = np.linalg.norm(offset - height[..., None] * poke_n[None, :, None], axis=-1)
         near = np.clip((CLEAR_RADIUS - across) / CLEAR_FADE, 0.0, 1.0)
         clear = CLEAR_WEIGHT * near * np.maximum(0.0, margin - height)
-        return np.concatenate([p.reshape(len(points), -1), n.reshape(len(points), -1),
-                               clear.reshape(len(points), -1)], axis=1)
+        parts = [p.reshape(len(points), -1), n.reshape(len(points), -1), clear.reshape(len(points), -1)]
+        if len(pairs):
+            # Between the two contacts of a pinch lies the object: other links stay out of
+            # the cylinder joining them (radius half their distance, plus SQUEEZE_CLEARANCE).
+            free = points[:, ~np.isin(body, body[chosen])]  # (B, T', 3)
+            for i, j in pairs:
+                axis = want_p[j] - want_p[i]
+                length2 = float(axis @ axis)
+                rel = free - want_p[i]
+                t = np.clip(rel @ axis / max(length2, 1e-9), 0.0, 1.0)
+                radial = np.linalg.norm(rel - t[..., None] * axis, axis=-1)
+                inside = (t > 0.0) & (t < 1.0)
+                radius = 0.5 * np.sqrt(length2) + SQUEEZE_CLEARANCE
+                parts.append((CLEAR_WEIGHT * inside * np.maximum(0.0, radius - radial)).reshape(len(points), -1))
+        return np.concatenate(parts, axis=1)
 
     weights = prior_weights(embodiment) if prior_weight is None else prior_weight
     start = q_start.astype(np.float64)

@@ -19,7 +19,7 @@ from kite_agents.canonical import MAX_PATCHES, canonicalize, shifted
 from kite_agents.checkpoints import CheckpointError
 from kite_agents.encoder import ContactEncoder
 from kite_agents.interface import MissingCheckpointError, make_agent
-from kite_agents.labels import SQUEEZE, STANDOFF_MAX, STANDOFF_RATE, episode_labels
+from kite_agents.labels import POKE_STANDOFF_MAX, SQUEEZE, STANDOFF_MAX, STANDOFF_RATE, episode_labels
 from kite_agents.models import load_decoder, load_encoder
 from kite_agents.synthetic import SyntheticIntents
 from kite_agents.train_decoders import report
@@ -99,8 +99,14 @@ def test_labels_squeeze_in_contact_and_stand_off_before_it():
     np.testing.assert_allclose(labels[4], inward, atol=1e-6)  # two frames ahead: already squeezing
     np.testing.assert_allclose(labels[9], inward, atol=1e-6)  # the episode's end: the last contacts
     gap = [abs(labels[t, 0, 0]) - abs(touch[0, 0]) for t in range(4)]  # the pads lie on x = +-2.5 cm
-    for t in range(4):  # out of the object, closing in at STANDOFF_RATE per frame to contact
+    for t in range(4):  # out of the object, closing in every frame until contact
         assert gap[t] == pytest.approx(min(STANDOFF_MAX, STANDOFF_RATE * (6 - t)), abs=1e-6)
+    # A press (one patch, nothing opposing it): the same countdown, from up to POKE_STANDOFF_MAX above the key.
+    press = np.zeros((30, MAX_PATCHES, 8), dtype=np.float32)
+    press[25:, 0] = [0.0, 0.0, 0.03, 0.0, 0.0, 1.0, 0.0, 1.0]
+    heights = episode_labels(press)[:23, 0, 2] - 0.03
+    expected = [min(POKE_STANDOFF_MAX, STANDOFF_RATE * (25 - t)) for t in range(23)]
+    np.testing.assert_allclose(heights, expected, atol=1e-6)
 
 
 def test_checkpoints_refuse_altered_and_unlisted_files(tmp_path, monkeypatch):
