@@ -20,16 +20,9 @@ import torch
 import kite_envs
 from kite_agents.canonical import empty_patches
 from kite_agents.checkpoints import combined_digest
-from kite_agents.models import load_decoder, load_encoder, load_policy
+from kite_agents.models import load_deployment, load_policy
 
-DEFAULT_SOURCE = {"CubePick": "Gripper", "KeyboardPress": "WujiHand", "BottlePump": "WujiHand"}
 POLICY_POINTS = 256  # points of the cloud pi reads per step (a seeded subset; it was trained on 256)
-
-
-def canonical_source(task: str, source: str | None) -> str:
-    if source is None:
-        return DEFAULT_SOURCE[task]
-    return kite_envs.embodiments.load(source).name
 
 
 class KiteAgent:
@@ -39,13 +32,10 @@ class KiteAgent:
     privileged = False
 
     def __init__(self, env: Any, *, source: str | None = None, refine: bool = True) -> None:
-        base = env.unwrapped
-        self.task = base.task.name
-        self.source = canonical_source(self.task, source)
-        self.embodiment = base.embodiment
-        self.encoder, _readout, encoder_digest = load_encoder()
+        parts = load_deployment(env, source, refine)
+        self.task, self.source, self.encoder, self.decoder = parts.task, parts.source, parts.encoder, parts.decoder
+        encoder_digest = parts.encoder_digest
         self.policy, meta, policy_digest = load_policy(self.task, self.source, encoder_digest)
-        self.decoder = load_decoder(self.embodiment, refine=refine)
         self.version = f"{kite_envs.__version__}+{meta.get('kite_version', '?')}"
         self.checkpoint = combined_digest([encoder_digest, policy_digest, self.decoder.digest])
         if not refine:

@@ -11,6 +11,7 @@ A missing file raises :class:`kite_agents.interface.MissingCheckpointError` nami
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -22,6 +23,7 @@ from kite_agents.encoder import ContactEncoder, IntentReadout
 from kite_agents.interface import MissingCheckpointError
 from kite_agents.policy import IntentPolicy
 from kite_agents.refine import realise
+from kite_envs import embodiments
 from kite_envs.embodiments.base import Embodiment
 
 
@@ -86,8 +88,10 @@ class IntentDecoder:
         return from_decoder if use_decoder else from_state
 
 
-def load_decoder(embodiment: Embodiment, refine: bool = True) -> IntentDecoder:
-    """The deployed decoder of ``embodiment`` (looked up by name and model fingerprint)."""
+def load_decoder(embodiment: Embodiment, refine: bool = True,
+                 encoder: tuple[ContactEncoder, IntentReadout, str] | None = None) -> IntentDecoder:
+    """The deployed decoder of ``embodiment`` (looked up by name and model fingerprint);
+    ``encoder``: the result of :func:`load_encoder` if the caller has it already."""
     name = checkpoints.decoder_file(embodiment)
     path = checkpoints.find(name)
     if path is None:
@@ -98,7 +102,7 @@ def load_decoder(embodiment: Embodiment, refine: bool = True) -> IntentDecoder:
     groups, meta, digest = checkpoints.load(path)
     decoder = ActionDecoder(embodiment.joint_limits, width=int(meta.get("width", 256)))
     decoder.load_state_dict(groups["decoder"])
-    _, readout, encoder_digest = load_encoder()
+    _, readout, encoder_digest = encoder or load_encoder()
     if meta.get("encoder_sha256") != encoder_digest:
         raise checkpoints.CheckpointError(
             f"{path} was trained with another intent encoder than {checkpoints.find(checkpoints.ENCODER_FILE)}; "
@@ -120,3 +124,33 @@ def load_policy(task: str, source: str, encoder_digest: str | None = None) -> tu
     policy = IntentPolicy(int(meta["num_features"]))
     policy.load_state_dict(groups["policy"])
     return policy.eval(), meta, digest
+
+
+DEFAULT_SOURCE = {"CubePick": "Gripper", "KeyboardPress": "WujiHand", "BottlePump": "WujiHand"}
+
+
+def canonical_source(task: str, source: str | None) -> str:
+    """The source embodiment's canonical name; ``None``: the grid's source of ``task``."""
+    if source is None:
+        return DEFAULT_SOURCE[task]
+    return embodiments.load(source).name
+
+
+@dataclass
+class Deployment:
+    """What an intent agent loads for one env: its task, source, E and the target's decoder."""
+
+    task: str
+    source: str
+    encoder: ContactEncoder
+    encoder_digest: str
+    decoder: IntentDecoder
+
+
+def load_deployment(env: Any, source: str | None, refine: bool) -> Deployment:
+    """E and the target's decoder for ``env`` (each file read once), with the task and source."""
+    base = env.unwrapped
+    task = base.task.name
+    loaded = load_encoder()
+    return Deployment(task, canonical_source(task, source), loaded[0], loaded[2],
+                      load_decoder(base.embodiment, refine=refine, encoder=loaded))

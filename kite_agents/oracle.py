@@ -18,9 +18,8 @@ import torch
 import kite_envs
 from kite_agents.canonical import canonicalize
 from kite_agents.checkpoints import combined_digest
-from kite_agents.kite import canonical_source
 from kite_agents.labels import episode_labels
-from kite_agents.models import load_decoder, load_encoder
+from kite_agents.models import load_deployment
 
 
 class OracleAgent:
@@ -28,13 +27,10 @@ class OracleAgent:
     privileged = True
 
     def __init__(self, env: Any, *, source: str | None = None, refine: bool = True) -> None:
-        base = env.unwrapped
-        self.task = base.task.name
-        self.source = canonical_source(self.task, source)
-        self.encoder, _readout, encoder_digest = load_encoder()
-        self.decoder = load_decoder(base.embodiment, refine=refine)
+        parts = load_deployment(env, source, refine)
+        self.task, self.source, self.encoder, self.decoder = parts.task, parts.source, parts.encoder, parts.decoder
         self.version = kite_envs.__version__
-        self.checkpoint = combined_digest([encoder_digest, self.decoder.digest])
+        self.checkpoint = combined_digest([parts.encoder_digest, self.decoder.digest])
         self._sandbox = gym.make(f"KITE/{self.task}-{self.source}-v0", num_points=16, camera_resolution=4)
         self._expert = kite_envs.make_expert(self._sandbox)
         self._z: torch.Tensor | None = None

@@ -157,9 +157,8 @@ def realise(embodiment: Embodiment, q_start: np.ndarray, patches: np.ndarray, *,
     want_p = patches[present, :3].astype(np.float64)
     want_n = patches[present, 3:6].astype(np.float64)
     pokes = present & ~squeezed(patches)  # a squeeze's other links may wrap around the object
-    normals_present = want_n
     pairs = [(i, j) for i in range(len(want_p)) for j in range(i + 1, len(want_p))
-             if float(normals_present[i] @ normals_present[j]) < -0.5]  # opposing pairs, indices among the present
+             if float(want_n[i] @ want_n[j]) < -0.5]  # opposing pairs, indices among the present
     poke_p, poke_n = patches[pokes, :3].astype(np.float64), patches[pokes, 3:6].astype(np.float64)
 
     closing = closing_directions(embodiment, embodiment.clip(q_start)) if squeezed(patches).any() else None
@@ -225,10 +224,7 @@ def realise(embodiment: Embodiment, q_start: np.ndarray, patches: np.ndarray, *,
         if best is not None:
             chosen_at_start.append(best[1])
     q, cost = dls_ik(embodiment, q_start, residual, select, iters=iters, prior=start, prior_weight=weights)
-    if not chosen_at_start:  # dls_ik always selects at least once; kept for a zero-iteration call
-        points, normals = embodiment.fk(q[None])
-        select(points[0], normals[0])
-    return q, cost, chosen_at_start[0]
+    return q, cost, chosen_at_start[0]  # dls_ik has called select at least once
 
 
 def realisation_error(embodiment: Embodiment, q: np.ndarray, patches: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
