@@ -13,7 +13,8 @@ Folders, searched in this order:
 Names: ``intent-encoder.safetensors`` (E and its readout R),
 ``decoder-<robot>-<fingerprint>.safetensors`` (the fingerprint hashes the robot's
 compiled model, so a changed or different robot file of the same name is not confused
-with it) and ``policy-<task>-<source>.safetensors``.
+with it), ``policy-<task>-<source>.safetensors`` and, fine-tuned on N target
+demonstrations, ``policy-<task>-<source>-finetuned-<target>-<N>.safetensors``.
 """
 
 from __future__ import annotations
@@ -46,15 +47,20 @@ def user_dir() -> Path:
     return Path(base) / "checkpoints"
 
 
-def search_dirs() -> list[Path]:
-    return [user_dir(), SHIPPED_DIR]
+def search_dirs(shipped: Path | None = None) -> list[Path]:
+    """The user folder, then ``shipped`` (default KITE's; the baselines pass their own)."""
+    return [user_dir(), Path(SHIPPED_DIR if shipped is None else shipped)]
 
 
 def decoder_file(embodiment: Embodiment) -> str:
     return f"decoder-{embodiment.name}-{robot_fingerprint(embodiment)}.safetensors"
 
 
-def policy_file(task: str, source: str) -> str:
+def policy_file(task: str, source: str, target: str | None = None, target_demos: int = 0) -> str:
+    """pi of (task, source); with ``target_demos`` > 0, pi fine-tuned on that many
+    demonstrations of ``target`` (the few-shot study)."""
+    if target_demos:
+        return f"policy-{task}-{source}-finetuned-{target}-{target_demos}.safetensors"
     return f"policy-{task}-{source}.safetensors"
 
 
@@ -93,9 +99,9 @@ def save(folder: Path, name: str, modules: dict[str, torch.nn.Module], metadata:
     return path
 
 
-def find(name: str) -> Path | None:
+def find(name: str, shipped: Path | None = None) -> Path | None:
     """The first folder's ``name`` that exists (see the module docstring), or ``None``."""
-    for folder in search_dirs():
+    for folder in search_dirs(shipped):
         if (folder / name).exists():
             return folder / name
     return None

@@ -26,16 +26,22 @@ POLICY_POINTS = 256  # points of the cloud pi reads per step (a seeded subset; i
 
 
 class KiteAgent:
-    """KITE zero-shot: a source-trained intent policy, the target's kinematic decoder."""
+    """KITE zero-shot: a source-trained intent policy, the target's kinematic decoder.
+
+    ``target_demos=N`` (``kite-eval --agent-opt target_demos=N``) loads the policy
+    fine-tuned on N demonstrations of this env's robot instead (``kite-train policy
+    --target ROBOT --target-demos N``): the few-shot study. The default, 0, is zero-shot.
+    """
 
     name = "kite"
     privileged = False
 
-    def __init__(self, env: Any, *, source: str | None = None, refine: bool = True) -> None:
+    def __init__(self, env: Any, *, source: str | None = None, refine: bool = True, target_demos: int = 0) -> None:
         parts = load_deployment(env, source, refine)
         self.task, self.source, self.encoder, self.decoder = parts.task, parts.source, parts.encoder, parts.decoder
         encoder_digest = parts.encoder_digest
-        self.policy, meta, policy_digest = load_policy(self.task, self.source, encoder_digest)
+        self.policy, meta, policy_digest = load_policy(self.task, self.source, encoder_digest,
+                                                       env.unwrapped.embodiment.name, int(target_demos))
         self.version = f"{kite_envs.__version__}+{meta.get('kite_version', '?')}"
         self.checkpoint = combined_digest([encoder_digest, policy_digest, self.decoder.digest])
         if not refine:

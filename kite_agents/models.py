@@ -110,12 +110,17 @@ def load_decoder(embodiment: Embodiment, refine: bool = True,
     return IntentDecoder(embodiment, decoder, readout, checkpoints.combined_digest([digest, encoder_digest]), refine)
 
 
-def load_policy(task: str, source: str, encoder_digest: str | None = None) -> tuple[IntentPolicy, dict[str, Any], str]:
-    """pi of (task, source), eval mode, its metadata and sha256. With ``encoder_digest``,
+def load_policy(task: str, source: str, encoder_digest: str | None = None, target: str | None = None,
+                target_demos: int = 0) -> tuple[IntentPolicy, dict[str, Any], str]:
+    """pi of (task, source), eval mode, its metadata and sha256 (with ``target_demos``:
+    the one fine-tuned on that many ``target`` demonstrations). With ``encoder_digest``,
     a policy trained against another encoder is refused (its z would mean something else)."""
-    path = checkpoints.find(checkpoints.policy_file(task, source))
+    path = checkpoints.find(checkpoints.policy_file(task, source, target, target_demos))
     if path is None:
-        raise _missing(source, f"kite-train policy --task {task} --source {source}", task)
+        command = f"kite-train policy --task {task} --source {source}"
+        if target_demos:
+            command += f" --target {target} --target-demos {target_demos}"
+        raise _missing(source, command, task)
     groups, meta, digest = checkpoints.load(path)
     if encoder_digest is not None and meta.get("encoder_sha256") != encoder_digest:
         raise checkpoints.CheckpointError(

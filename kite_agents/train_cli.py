@@ -4,6 +4,7 @@
     kite-train decoders --embodiments WujiHand Gripper   # a subset, jointly (E retrained)
     kite-train decoders --embodiment-file my_hand.urdf   # one new robot against the frozen E
     kite-train policy --task CubePick --source Gripper --demos 400
+    kite-train policy --task BottlePump --source WujiHand --target AllegroHand --target-demos 10   # few-shot
     kite-train report                                    # held-out decoder report of the installed checkpoints
 
 Checkpoints go to ``--out`` (default the user folder, ``$KITE_DATA_DIR/checkpoints``),
@@ -28,6 +29,8 @@ from kite_agents import checkpoints
 
 KITE_VERSION = "1"  # the architecture and training recipe; stored in every checkpoint
 MAX_SOURCE_DEMOS = 800  # the paper's budget per task
+FINETUNE_STEPS = 500  # few-shot: gradient steps on the target's demonstrations
+FINETUNE_LR = 3e-4
 
 
 def _plot(history: list[dict[str, float]], keys: list[str], path: Path, title: str) -> str:
@@ -144,7 +147,7 @@ def train_decoders_command(args: argparse.Namespace) -> int:
 
 def train_policy_command(args: argparse.Namespace) -> int:
     from kite_agents import train_policy
-    from kite_agents.models import load_encoder
+    from kite_agents.models import load_encoder, load_policy
     from kite_envs import demos
 
     if not 1 <= args.demos <= MAX_SOURCE_DEMOS:
@@ -153,28 +156,36 @@ def train_policy_command(args: argparse.Namespace) -> int:
     if task is None:
         raise SystemExit(f"kite-train: unknown task {args.task!r}; valid: {', '.join(kite_envs.TASKS)}")
     source = kite_envs.embodiments.load(args.source).name
-    minari = demos._minari()
-    name = demos.dataset_id(task, source)
-    try:
-        dataset = minari.load_dataset(name)
-    except Exception:  # noqa: BLE001 - Minari raises several types for a missing dataset
-        dataset = None
-    if dataset is None or dataset.total_episodes < args.demos:
-        print(f"recording {args.demos} source demonstrations ({name})")
-        dataset = demos.record(task, source, args.demos, overwrite=True)
-    frames = train_policy.demo_frames(dataset, max_episodes=args.demos)
     encoder, _readout, encoder_digest = load_encoder()
-    result = train_policy.train(frames, encoder, steps=args.steps, seed=args.seed)
-    print(f"trained pi for {task} from {source} ({result.episodes} episodes, {result.frames} frames) "
+    target, initial, n_target = None, None, int(args.target_demos or 0)
+    if not 0 <= n_target <= MAX_SOURCE_DEMOS:
+        raise SystemExit(f"kite-train: --target-demos must be 0..{MAX_SOURCE_DEMOS}, got {n_target}")
+    if n_target:
+        if not args.target:
+            raise SystemExit("kite-train: --target-demos needs --target (the robot whose demonstrations fine-tune pi)")
+        target = kite_envs.embodiments.load(args.target).name
+        initial, _, _ = load_policy(task, source, encoder_digest)
+        dataset = demos.load_or_record(task, target, n_target)
+        frames = train_policy.demo_frames(dataset, max_episodes=n_target)
+    else:
+        dataset = demos.load_or_record(task, source, args.demos)
+        frames = train_policy.demo_frames(dataset, max_episodes=args.demos)
+    steps = args.steps if args.steps is not None else (FINETUNE_STEPS if n_target else 3000)
+    result = train_policy.train(frames, encoder, steps=steps, seed=args.seed, initial=initial,
+                                lr=FINETUNE_LR if n_target else 1e-3)
+    what = f"fine-tuned on {n_target} {target} demonstrations" if n_target else "trained"
+    print(f"{what}: pi for {task} from {source} ({result.episodes} episodes, {result.frames} frames) "
           f"in {result.seconds:.0f} s; held out: {json.dumps(result.validation)}")
     out = Path(args.out) if args.out else checkpoints.user_dir()
     meta = {"kite_version": KITE_VERSION, "suite_version": kite_envs.__version__, "task": task, "source": source,
-            "episodes": result.episodes, "frames": result.frames, "steps": args.steps, "seed": args.seed,
+            "episodes": result.episodes, "frames": result.frames, "steps": steps, "seed": args.seed,
             "seconds": round(result.seconds, 1), "num_features": int(frames.features.shape[-1]),
-            "encoder_sha256": encoder_digest, "validation": result.validation}
-    path = checkpoints.save(out, checkpoints.policy_file(task, source), {"policy": result.policy}, meta)
+            "encoder_sha256": encoder_digest, "validation": result.validation,
+            "target": target, "target_demos": n_target}
+    name = checkpoints.policy_file(task, source, target, n_target)
+    path = checkpoints.save(out, name, {"policy": result.policy}, meta)
     print(f"wrote {path}")
-    print(_plot(result.history, ["z_mse", "loss"], Path(args.plot or out / f"policy-{task}-{source}-curve.png"),
+    print(_plot(result.history, ["z_mse", "loss"], Path(args.plot or out / name.replace(".safetensors", "-curve.png")),
                 f"pi {task} from {source}"))
     return 0
 
@@ -202,7 +213,11 @@ def build_parser() -> argparse.ArgumentParser:
     pol.add_argument("--task", required=True)
     pol.add_argument("--source", required=True)
     pol.add_argument("--demos", type=int, default=400, help=f"source episodes (at most {MAX_SOURCE_DEMOS})")
-    pol.add_argument("--steps", type=int, default=3000)
+    pol.add_argument("--steps", type=int, default=None, help=f"gradient steps (default 3000; {FINETUNE_STEPS} "
+                     "when fine-tuning)")
+    pol.add_argument("--target", help="few-shot: the robot whose demonstrations fine-tune the source's pi")
+    pol.add_argument("--target-demos", type=int, default=0, metavar="N",
+                     help="few-shot: fine-tune the shipped/user pi of --source on N --target demonstrations")
     for p in (dec, pol):
         p.add_argument("--seed", type=int, default=0)
         p.add_argument("--out", help="checkpoint folder (default: the user folder)")

@@ -66,13 +66,16 @@ class PolicyTraining:
 
 
 def train(frames: Frames, encoder: ContactEncoder, *, steps: int = 3000, batch: int = 128, lr: float = 1e-3,
-          seed: int = 0, occlusion: float = 0.5, progress: bool = True, log_every: int = 50) -> PolicyTraining:
-    """Fit pi on ``frames`` (10 % of the episodes held out for the validation figures)."""
+          seed: int = 0, occlusion: float = 0.5, progress: bool = True, log_every: int = 50,
+          initial: IntentPolicy | None = None) -> PolicyTraining:
+    """Fit pi on ``frames`` (10 % of the episodes held out for the validation figures;
+    none with a single episode). ``initial``: fine-tune this policy (a copy) instead of
+    starting from scratch."""
     torch.manual_seed(seed)
     generator = torch.Generator().manual_seed(seed)
     encoder.requires_grad_(False)
     episodes = np.unique(frames.episode)
-    held = set(np.random.default_rng(seed).choice(episodes, size=max(1, len(episodes) // 10), replace=False).tolist())
+    held = set(np.random.default_rng(seed).choice(episodes, size=len(episodes) // 10, replace=False).tolist())
     is_val = np.isin(frames.episode, list(held))
     train_idx, val_idx = np.flatnonzero(~is_val), np.flatnonzero(is_val)
     points, features = torch.from_numpy(frames.points), torch.from_numpy(frames.features)
@@ -91,6 +94,8 @@ def train(frames: Frames, encoder: ContactEncoder, *, steps: int = 3000, batch: 
         return torch.cat([centre, normal, patches[..., 6:]], dim=-1) * present
     z_std = z_label.std(dim=0).clamp(min=1e-3)
     policy = IntentPolicy(frames.features.shape[-1])
+    if initial is not None:
+        policy.load_state_dict(initial.state_dict())
     optimiser = torch.optim.Adam(policy.parameters(), lr=lr)
     schedule = torch.optim.lr_scheduler.OneCycleLR(optimiser, max_lr=lr, total_steps=steps, pct_start=0.05)
     result = PolicyTraining(policy, episodes=len(episodes), frames=len(labels))
@@ -118,6 +123,8 @@ def train(frames: Frames, encoder: ContactEncoder, *, steps: int = 3000, batch: 
             result.history.append(row)
             bar.set_postfix(z=f"{row['z_mse']:.3f}")
     result.seconds = time.perf_counter() - start
+    if not len(val_idx):
+        return result
     with torch.no_grad():
         v = torch.from_numpy(val_idx[:2000])
         proposed = policy.patches(points[v], features[v], z_prev[v])

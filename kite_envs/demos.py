@@ -70,6 +70,13 @@ def link_names(dataset: Any) -> tuple[str, ...]:
     return tuple(json.loads(metadata["description"])["link_names"])  # datasets written before the attribute
 
 
+def episode_seeds(dataset: Any, episodes: int | None = None) -> list[int]:
+    """The reset seed of each of the first ``episodes`` episodes (all by default): replaying
+    ``env.reset(seed=s)`` gives an episode's scene again."""
+    count = dataset.total_episodes if episodes is None else min(episodes, dataset.total_episodes)
+    return [int(m["seed"]) for m in dataset.storage.get_episode_metadata(range(count))]
+
+
 def dataset_id(task: str, embodiment: str) -> str:
     """``kite/<task>-<embodiment>-expert-v0`` in lower case (Minari's id form)."""
     return f"kite/{task.lower()}-{embodiment.lower()}-expert-v0"
@@ -179,6 +186,22 @@ def record(task: str, embodiment: str, episodes: int, seed_start: int = 0, num_p
         eval_env=env, author="KITE suite", code_permalink="kite_envs/demos.py", description=description,
         data_format="hdf5")
     dataset.storage.update_metadata({"link_names": list(robot_links)})
+    return dataset
+
+
+def load_or_record(task: str, embodiment: str, episodes: int, progress: bool = True) -> Any:
+    """The dataset :func:`dataset_id` of (task, embodiment) if it holds at least
+    ``episodes`` episodes, else a fresh recording of ``episodes`` (replacing it).
+    What training commands use so that a fresh machine needs no separate step."""
+    minari = _minari()
+    name = dataset_id(task, embodiment)
+    try:
+        dataset = minari.load_dataset(name)
+    except Exception:  # noqa: BLE001 - Minari raises several types for a missing dataset
+        dataset = None
+    if dataset is None or dataset.total_episodes < episodes:
+        print(f"recording {episodes} expert demonstrations ({name})")
+        dataset = record(task, embodiment, episodes, overwrite=True, progress=progress)
     return dataset
 
 

@@ -136,6 +136,13 @@ def test_missing_policy_names_the_training_command(tmp_path, monkeypatch):
         make_agent("kite", env, source="Gripper")
 
 
+def test_missing_few_shot_policy_names_its_fine_tuning_command():
+    env = gym.make("KITE/BottlePump-AllegroHand-v0")
+    with pytest.raises(MissingCheckpointError, match="kite-train policy --task BottlePump --source WujiHand "
+                                                     "--target AllegroHand --target-demos 10"):
+        make_agent("kite", env, source="WujiHand", target_demos=10)
+
+
 def test_intent_wrappers_pass_gymnasiums_checker():
     env = ProprioceptionFree(IntentAction(gym.make("KITE/KeyboardPress-BarrettHand-v0")))
     assert "qpos" not in env.observation_space.spaces

@@ -1,0 +1,327 @@
+"""Behaviour cloning in one robot's joint space: the network, its training and its agent.
+
+Used by two baselines: ``joint_bc`` (trained on the source's demonstrations, in the
+source's joints) and ``retarget`` (trained on source demonstrations retargeted to the
+target, in the target's joints). Both read what a non-privileged agent may read: the
+object point cloud with its part flags and the robot's own joint positions ``qpos``.
+
+Network: the point-cloud encoder shared with KITE's policy (:mod:`kite_agents.pointnet`)
+gives a cloud feature and the cloud's centroid c; the joint positions enter with the
+wrist's x, y taken relative to c (so the policy is translation-equivariant on the
+table, like KITE's), with the centroid of each flagged part (the next key, the pump
+head) relative to c beside the cloud feature (:func:`part_offsets`), standardised by the training set's mean and std; an MLP proposes
+several chunks of the next 8 standardised joint targets, and a score for each, whose
+wrist x, y are again relative to c (:class:`BCPolicy`). Loss: winner-takes-all squared
+error plus the scores' cross-entropy.
+Augmentation: occlusion of the cloud (as for KITE's policy); Gaussian noise on the
+standardised joint input (``QPOS_NOISE``), which keeps a cloned policy on track when its
+own state drifts from the demonstrations'; and the joint input blanked in a share of
+the samples (``QPOS_DROPOUT``): without it the network learns to continue the joint
+state's trend and never to read from the cloud what the trend should be (measured: the
+wrist's turn to the cube's yaw at the first frame stayed at 0 even on training episodes).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterable
+
+import numpy as np
+import torch
+from torch import nn
+from tqdm import tqdm
+
+from kite_agents import checkpoints
+from kite_agents.encoder import mlp
+from kite_agents.pointnet import CLOUD_SCALE, PointCloudEncoder, occlude
+
+SHIPPED_DIR = Path(__file__).with_name("checkpoints")
+TRAIN_POINTS = 256  # cloud points per frame seen in a training step and at run time
+QPOS_NOISE = 0.1  # std of the noise on the standardised joint input during training
+HORIZON = 8  # joint targets per predicted chunk
+SCORE_WEIGHT = 0.01  # weight of the proposal scores' cross-entropy
+QPOS_DROPOUT = 0.3  # share of training samples whose joint input is blanked (set to the mean)
+BC_VERSION = "5"  # 5: part centroids as inputs
+
+
+@dataclass
+class Frames:
+    """(observation, action) pairs of one robot's episodes."""
+
+    points: np.ndarray  # (S, N, 3) float32, world frame, m
+    features: np.ndarray  # (S, N, F) part flags
+    qpos: np.ndarray  # (S, n) joint positions (m / rad)
+    actions: np.ndarray  # (S, n) joint targets (m / rad)
+    episode: np.ndarray  # (S,) episode index
+
+    @staticmethod
+    def concat(parts: Iterable["Frames"]) -> "Frames":
+        parts = list(parts)
+        return Frames(*(np.concatenate([getattr(p, k) for p in parts]) for k in
+                        ("points", "features", "qpos", "actions", "episode")))
+
+
+def episode_frames(observations: dict[str, np.ndarray], actions: np.ndarray, episode: int) -> Frames:
+    """Frames of one episode: observation t (of T + 1) paired with action t (of T)."""
+    t = len(actions)
+    return Frames(np.asarray(observations["point_cloud"][:t], np.float32),
+                  np.asarray(observations["point_features"][:t], np.float32),
+                  np.asarray(observations["qpos"][:t], np.float32), np.asarray(actions, np.float32),
+                  np.full(t, episode))
+
+
+def dataset_frames(dataset: Any, max_episodes: int | None = None) -> Frames:
+    """Every frame of a ``kite-demos`` Minari dataset."""
+    parts = []
+    for i, ep in enumerate(dataset.iterate_episodes()):
+        if max_episodes is not None and i >= max_episodes:
+            break
+        parts.append(episode_frames(ep.observations, ep.actions, i))
+    return Frames.concat(parts)
+
+
+def _relative(q: torch.Tensor, centre: torch.Tensor, sign: float) -> torch.Tensor:
+    """``q`` (B, n) or (B, H, n) with its wrist x, y (last axis 0, 1) shifted by ``sign``
+    times the cloud centre (B, 3)."""
+    shift = centre[:, :2] if q.dim() == 2 else centre[:, None, :2]
+    return torch.cat([q[..., :2] + sign * shift, q[..., 2:]], dim=-1)
+
+
+def chunks(actions: np.ndarray, episode: np.ndarray, horizon: int) -> np.ndarray:
+    """(S, horizon, n): each frame's action and the next ``horizon - 1`` of its episode
+    (the episode's last action repeated past its end)."""
+    index = np.arange(len(actions))[:, None] + np.arange(horizon)[None]
+    last = np.zeros(len(actions), dtype=np.int64)
+    ends = np.flatnonzero(np.r_[episode[1:] != episode[:-1], True])  # last frame of each episode
+    starts = np.r_[0, ends[:-1] + 1]
+    for start, end in zip(starts, ends):
+        last[start:end + 1] = end
+    return actions[np.minimum(index, last[:, None])]
+
+
+def part_offsets(points: torch.Tensor, features: torch.Tensor, centre: torch.Tensor) -> torch.Tensor:
+    """(B, 4 (F - 1)): for each part flag (``features[..., 1:]``: the next key, the pump
+    head), the centroid of its points relative to the cloud's centre in ``CLOUD_SCALE``
+    units, and whether any point carries it. A flagged key is a few points of hundreds;
+    read off directly, its position need not survive the max-pooling of the cloud feature."""
+    flags = features[..., 1:] * features[..., :1]  # (B, N, P)
+    count = flags.sum(dim=1)  # (B, P)
+    centroid = torch.einsum("bnp,bnk->bpk", flags, points) / count.clamp(min=1.0)[..., None]
+    present = (count > 0).float()
+    offset = (centroid - centre[:, None]) / CLOUD_SCALE * present[..., None]
+    return torch.cat([offset, present[..., None]], dim=-1).flatten(1)
+
+
+class BCPolicy(nn.Module):
+    """(points (B, N, 3), features (B, N, F), qpos (B, n)) -> joint targets (B, n).
+
+    The head predicts a chunk of the next ``horizon`` joint targets (as ACT and
+    Diffusion Policy do): the first frames of a demonstration move slowly towards a
+    goal that the cloud alone decides (a wrist turn to the object's yaw), and a
+    one-step target carries too little of that goal for the network to learn it from
+    the cloud rather than from the joint state's trend. It proposes ``modes`` chunks and
+    a score for each, trained winner-takes-all (the closest proposal's squared error,
+    plus cross-entropy teaching the score which proposal is closest): demonstrations
+    are multimodal where the expert's choice flips (a cube's yaw near 45 degrees is
+    grasped by either pair of faces), and a single mean-squared head averages two grasps
+    into neither. (A Gaussian mixture trained by likelihood did not learn the yaw at
+    all: it widened its variance instead.) At run time the first target of the
+    best-scored proposal is the action, re-planned every step.
+    """
+
+    def __init__(self, num_features: int, num_joints: int, width: int = 256, cloud_width: int = 128,
+                 modes: int = 5, horizon: int = 8) -> None:
+        super().__init__()
+        self.cloud = PointCloudEncoder(num_features, cloud_width)
+        parts = 4 * (num_features - 1)  # per part flag: its points' centroid offset (3) and presence (1)
+        self.head = mlp([cloud_width + parts + num_joints, width, width, modes * (1 + horizon * num_joints)])
+        for name in ("q_mean", "a_mean"):
+            self.register_buffer(name, torch.zeros(num_joints))
+        for name in ("q_std", "a_std"):
+            self.register_buffer(name, torch.ones(num_joints))
+        self.num_features, self.num_joints, self.modes, self.horizon = num_features, num_joints, modes, horizon
+
+    def fit_normalisation(self, points: torch.Tensor, features: torch.Tensor, qpos: torch.Tensor,
+                          actions: torch.Tensor) -> None:
+        """Set the standardisation from (a sample of) the training frames."""
+        with torch.no_grad():
+            _, centre = self.cloud(points, features)
+            q, a = _relative(qpos, centre, -1.0), _relative(actions, centre, -1.0)
+            self.q_mean.copy_(q.mean(0)), self.q_std.copy_(q.std(0).clamp(min=1e-3))
+            self.a_mean.copy_(a.mean(0)), self.a_std.copy_(a.std(0).clamp(min=1e-3))
+
+    def proposals(self, points: torch.Tensor, features: torch.Tensor, qpos: torch.Tensor,
+                  noise: torch.Tensor | None = None, blank: torch.Tensor | None = None
+                  ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(scores (B, M), chunks (B, M, H, n) standardised, cloud centre (B, 3)). Training
+        only: ``noise`` is added to the standardised joint input, and rows with ``blank``
+        (B, 1) = 1 see the mean joint state instead."""
+        feature, centre = self.cloud(points, features)
+        q = (_relative(qpos, centre, -1.0) - self.q_mean) / self.q_std
+        if noise is not None:
+            q = q + noise
+        if blank is not None:
+            q = q * (1.0 - blank)
+        raw = self.head(torch.cat([feature, part_offsets(points, features, centre), q], dim=-1))
+        m = self.modes
+        return raw[:, :m], raw[:, m:].reshape(-1, m, self.horizon, self.num_joints), centre
+
+    def loss(self, points: torch.Tensor, features: torch.Tensor, qpos: torch.Tensor, chunk: torch.Tensor,
+             noise: torch.Tensor | None = None, blank: torch.Tensor | None = None) -> torch.Tensor:
+        """Winner-takes-all loss of the target ``chunk`` (B, H, n) in standardised units."""
+        scores, chunks_, centre = self.proposals(points, features, qpos, noise, blank)
+        target = ((_relative(chunk, centre, -1.0) - self.a_mean) / self.a_std)[:, None]
+        error = (chunks_ - target).pow(2).mean(dim=(-1, -2))  # (B, M)
+        winner = error.argmin(dim=-1)
+        return error.gather(1, winner[:, None]).mean() + SCORE_WEIGHT * nn.functional.cross_entropy(scores, winner)
+
+    def forward(self, points: torch.Tensor, features: torch.Tensor, qpos: torch.Tensor) -> torch.Tensor:
+        scores, chunks_, centre = self.proposals(points, features, qpos)
+        best = chunks_[torch.arange(len(chunks_)), scores.argmax(dim=-1), 0]
+        return _relative(best * self.a_std + self.a_mean, centre, 1.0)
+
+
+@dataclass
+class Training:
+    policy: BCPolicy
+    history: list[dict[str, float]] = field(default_factory=list)
+    seconds: float = 0.0
+    episodes: int = 0
+    frames: int = 0
+    validation: dict[str, float] = field(default_factory=dict)
+
+
+def train(frames: Frames, *, steps: int = 2000, batch: int = 128, lr: float = 1e-3, seed: int = 0,
+          occlusion: float = 0.5, progress: bool = True, log_every: int = 50, desc: str = "bc") -> Training:
+    """Fit a :class:`BCPolicy` on ``frames`` (10 % of the episodes held out for the
+    validation figure: the median absolute joint-target error, mm for the wrist's
+    translation and degrees for the rest)."""
+    torch.manual_seed(seed)
+    generator = torch.Generator().manual_seed(seed)
+    rng = np.random.default_rng(seed)
+    episodes = np.unique(frames.episode)
+    held = rng.choice(episodes, size=max(1, len(episodes) // 10), replace=False) if len(episodes) > 1 else []
+    is_val = np.isin(frames.episode, held)
+    train_idx, val_idx = np.flatnonzero(~is_val), np.flatnonzero(is_val)
+    points, features = torch.from_numpy(frames.points), torch.from_numpy(frames.features)
+    qpos, actions = torch.from_numpy(frames.qpos), torch.from_numpy(frames.actions)
+    n = points.shape[1]
+    policy = BCPolicy(features.shape[-1], qpos.shape[-1], horizon=HORIZON)
+    targets = torch.from_numpy(chunks(frames.actions, frames.episode, policy.horizon))
+    sample = torch.from_numpy(rng.choice(train_idx, size=min(4096, len(train_idx)), replace=False))
+    policy.fit_normalisation(points[sample], features[sample], qpos[sample], actions[sample])
+    optimiser = torch.optim.Adam(policy.parameters(), lr=lr)
+    schedule = torch.optim.lr_scheduler.OneCycleLR(optimiser, max_lr=lr, total_steps=steps, pct_start=0.05)
+    result = Training(policy, episodes=len(episodes), frames=len(frames.actions))
+    start = time.perf_counter()
+    bar = tqdm(range(steps), desc=desc, disable=not progress)
+    for step in bar:
+        idx = torch.from_numpy(rng.choice(train_idx, size=batch))
+        sub = torch.randint(0, n, (batch, TRAIN_POINTS), generator=generator)
+        p, f = occlude(points[idx[:, None], sub], features[idx[:, None], sub], generator, probability=occlusion)
+        noise = QPOS_NOISE * torch.randn(batch, qpos.shape[-1], generator=generator)
+        blank = (torch.rand(batch, 1, generator=generator) < QPOS_DROPOUT).float()
+        loss = policy.loss(p, f, qpos[idx], targets[idx], noise, blank)
+        optimiser.zero_grad()
+        loss.backward()
+        optimiser.step()
+        schedule.step()
+        if step % log_every == 0 or step == steps - 1:
+            result.history.append({"step": step, "loss": float(loss.detach())})
+            bar.set_postfix(loss=f"{float(loss.detach()):.4f}")
+    result.seconds = time.perf_counter() - start
+    if len(val_idx):
+        with torch.no_grad():
+            v = torch.from_numpy(val_idx[:2000])
+            sub = torch.randint(0, n, (len(v), TRAIN_POINTS), generator=generator)
+            error = (policy(points[v[:, None], sub], features[v[:, None], sub], qpos[v]) - actions[v]).abs()
+        result.validation = {"held_out_frames": len(v),
+                             "wrist_translation_median_mm": float(1000 * error[:, :3].median()),
+                             "rotation_joints_median_deg": float(np.degrees(error[:, 3:].median()))}
+    policy.eval()
+    return result
+
+
+def save(policy: BCPolicy, folder: Path, name: str, metadata: dict[str, Any]) -> Path:
+    meta = {"bc_version": BC_VERSION, "num_features": policy.num_features, "num_joints": policy.num_joints,
+            "modes": policy.modes, "horizon": policy.horizon,
+            **metadata}
+    return checkpoints.save(folder, name, {"policy": policy}, meta)
+
+
+def load(name: str, train_command: str, agent: str, task: str, source: str | None) -> tuple[BCPolicy, dict, str]:
+    """A BC checkpoint from the user folder or ``baselines/checkpoints`` (safetensors,
+    digest-checked; nothing unpickled). A missing one raises
+    :class:`~kite_agents.interface.MissingCheckpointError` naming ``train_command``."""
+    from kite_agents.interface import MissingCheckpointError
+
+    path = checkpoints.find(name, shipped=SHIPPED_DIR)
+    if path is None:
+        looked = ", ".join(str(d) for d in checkpoints.search_dirs(SHIPPED_DIR))
+        raise MissingCheckpointError(agent, source, task, looked, train_command)
+    groups, meta, digest = checkpoints.load(path)
+    policy = BCPolicy(int(meta["num_features"]), int(meta["num_joints"]), modes=int(meta["modes"]),
+                      horizon=int(meta["horizon"]))
+    policy.load_state_dict(groups["policy"])
+    return policy.eval(), meta, digest
+
+
+class BCRunner:
+    """Runs a :class:`BCPolicy` on observations: a seeded subset of ``TRAIN_POINTS`` cloud
+    points per step (the episode seed fixes it), float32 in, float64 joint targets out."""
+
+    def __init__(self, policy: BCPolicy) -> None:
+        self.policy = policy
+        self._rng = np.random.default_rng(0)
+
+    def reset(self, seed: int) -> None:
+        self._rng = np.random.default_rng(seed)
+
+    @torch.no_grad()
+    def __call__(self, observation: dict[str, np.ndarray], qpos: np.ndarray) -> np.ndarray:
+        points, features = observation["point_cloud"], observation["point_features"]
+        pick = self._rng.choice(len(points), size=min(TRAIN_POINTS, len(points)), replace=False)
+        p = torch.as_tensor(points[pick], dtype=torch.float32)[None]
+        f = torch.as_tensor(features[pick], dtype=torch.float32)[None]
+        q = torch.as_tensor(qpos, dtype=torch.float32)[None]
+        return self.policy(p, f, q)[0].double().numpy()
+
+
+def target_checkpoint_name(baseline: str, task: str, source: str, target: Any) -> str:
+    """``<baseline>-<task>-<source>-<target>-<fingerprint>.safetensors`` (the fingerprint of
+    the target's compiled model, so a changed robot file is not confused with it)."""
+    from kite_envs.experts.plans import robot_fingerprint
+
+    return f"{baseline}-{task}-{source}-{target.name}-{robot_fingerprint(target)}.safetensors"
+
+
+class TargetSpaceAgent:
+    """A BC policy trained in the target's own joint space for one (task, source, target):
+    the agent of ``retarget`` and ``physics_retarget``. Not privileged: it reads the cloud,
+    its part flags and the target's ``qpos``."""
+
+    name = "target-space-bc"
+    privileged = False
+
+    def __init__(self, env: Any, *, source: str | None = None) -> None:
+        import kite_envs
+        from kite_agents.models import canonical_source
+
+        base = env.unwrapped
+        self.task = base.task.name
+        self.source = canonical_source(self.task, source)
+        target = base.embodiment
+        policy, meta, self.checkpoint = load(
+            target_checkpoint_name(self.name, self.task, self.source, target),
+            f"kite-baselines train {self.name} --task {self.task} --source {self.source} --target {target.name}",
+            self.name, self.task, self.source)
+        self.version = f"{kite_envs.__version__}+bc{meta.get('bc_version', '?')}"
+        self._run = BCRunner(policy)
+
+    def reset(self, seed: int) -> None:
+        self._run.reset(seed)
+
+    def act(self, observation: dict[str, np.ndarray]) -> np.ndarray:
+        return self._run(observation, np.asarray(observation["qpos"], np.float64)).astype(np.float32)
