@@ -85,11 +85,19 @@ def _manifest(folder: Path) -> dict[str, str]:
     return data
 
 
-def save(folder: Path, name: str, modules: dict[str, torch.nn.Module], metadata: dict[str, Any]) -> Path:
+def save(folder: Path, name: str, modules: dict[str, torch.nn.Module], metadata: dict[str, Any],
+         dtype: torch.dtype | None = None) -> Path:
     """Write ``modules``' state dicts (keys prefixed ``<module>.``) and ``metadata`` (JSON
-    values) to ``folder/name``, and record its digest in the folder's manifest."""
+    values) to ``folder/name``, and record its digest in the folder's manifest. ``dtype``:
+    store floating-point tensors in it (``torch.float16`` halves a file; loading into a
+    module casts back)."""
     folder.mkdir(parents=True, exist_ok=True)
-    tensors = {f"{prefix}.{key}": value.detach().cpu().contiguous()
+
+    def stored(value: torch.Tensor) -> torch.Tensor:
+        value = value.detach().cpu()
+        return (value.to(dtype) if dtype is not None and value.is_floating_point() else value).contiguous()
+
+    tensors = {f"{prefix}.{key}": stored(value)
                for prefix, module in modules.items() for key, value in module.state_dict().items()}
     path = folder / name
     save_file(tensors, str(path), metadata={key: json.dumps(value) for key, value in metadata.items()})

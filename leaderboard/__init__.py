@@ -1,4 +1,6 @@
-"""``kite_leaderboard`` (folder ``leaderboard/``): result-submission format and checks.
+"""``kite_leaderboard`` (folder ``leaderboard/``): verifiable submissions and the static site.
 
-Empty until the leaderboard issue lands.
+:mod:`kite_leaderboard.submission` checks and files submissions (hostile input),
+:mod:`kite_leaderboard.site` builds the HTML and Markdown tables, ``kite-leaderboard``
+(:mod:`kite_leaderboard.cli`) is the command line.
 """

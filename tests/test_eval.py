@@ -182,6 +182,10 @@ def test_table_and_heatmap(real_run, tmp_path):
     assert lines[2] == "| KeyboardPress | WujiHand → AllegroHand | 75 % [30–95] 3/4 | 0 % [0–49] 0/4 |"
     assert lines[3] == "| CubePick | WujiHand → Gripper | 100 % [51–100] 4/4 | 25 % [5–70] 1/4 |"
     assert "* privileged" in table and "not the benchmark's defaults" in table
+    paper = report.markdown_table(doc, layout="agents").splitlines()  # a row per agent, as the paper's table
+    assert paper[0] == "| agent | KeyboardPress WujiHand → AllegroHand | CubePick WujiHand → Gripper |"
+    assert paper[2] == "| expert* | 75 % [30–95] 3/4 | 100 % [51–100] 4/4 |"
+    assert paper[3] == "| random | 0 % [0–49] 0/4 | 25 % [5–70] 1/4 |"
     png = report.heatmap(doc, tmp_path / "h.png")
     import matplotlib.image
 

@@ -76,6 +76,8 @@ def build_parser() -> argparse.ArgumentParser:
     out.add_argument("--out", help="results JSON (default: kite-eval-results/<UTC time>.json); the journal "
                      "goes beside it as <name>.journal.jsonl")
     out.add_argument("--table", metavar="PATH", help="also write the Markdown table there")
+    out.add_argument("--table-layout", choices=["cells", "agents"], default="cells",
+                     help="a row per cell (default) or a row per agent (the paper's table)")
     out.add_argument("--heatmap", metavar="PNG", help="heatmap of success, agents x cells (needs [render])")
     out.add_argument("--video", metavar="DIR", help="record the first --video-episodes episodes per cell as mp4")
     out.add_argument("--video-episodes", type=int, default=1, metavar="K", help="(default %(default)s)")
@@ -203,7 +205,7 @@ def main(argv: list[str] | None = None) -> int:
     except (ValueError, LookupError, FileExistsError, ResultsError, MissingCheckpointError, RuntimeError) as err:
         print(f"kite-eval: error: {err}", file=sys.stderr)
         return 2
-    table = report.markdown_table(doc)
+    table = report.markdown_table(doc, args.table_layout)
     print(table)
     errors = [(c["agent"], c["env_id"], e) for c in doc["cells"] for e in c["episodes"] if e["error"]]
     if errors:

@@ -33,20 +33,31 @@ def format_rate(summary: dict[str, Any]) -> str:
     return text
 
 
-def markdown_table(doc: dict[str, Any]) -> str:
-    """Success per cell (rows) and agent (columns) with Wilson 95 % intervals, plus a
-    line saying the protocol; privileged agents are marked with an asterisk."""
+def markdown_table(doc: dict[str, Any], layout: str = "cells") -> str:
+    """Success per cell and agent with Wilson 95 % intervals, plus a line saying the
+    protocol; privileged agents are marked with an asterisk. ``layout="cells"``: a row
+    per cell, a column per agent; ``"agents"``: a row per agent, a column per cell (the
+    paper's table)."""
+    if layout not in ("cells", "agents"):
+        raise ValueError(f"layout must be 'cells' or 'agents', got {layout!r}")
     agents = [a["name"] for a in doc["agents"]]
     privileged = {a["name"] for a in doc["agents"] if a["privileged"]}
     by_key = {(c["agent"], c["task"], c["source"], c["target"]): c for c in doc["cells"]}
-    head = ["task", "source → target"] + [f"{a}*" if a in privileged else a for a in agents]
+    marked = {a: f"{a}*" if a in privileged else a for a in agents}
+    cells = _cells_in_order(doc)
+
+    def rate(agent: str, key: tuple[str, str | None, str]) -> str:
+        cell = by_key.get((agent, *key))
+        return format_rate(cell["summary"]) if cell else "–"
+
+    if layout == "cells":
+        head = ["task", "source → target"] + [marked[a] for a in agents]
+        rows = [[key[0], _setting(key)] + [rate(a, key) for a in agents] for key in cells]
+    else:
+        head = ["agent"] + [f"{key[0]} {_setting(key)}" for key in cells]
+        rows = [[marked[a]] + [rate(a, key) for key in cells] for a in agents]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    for key in _cells_in_order(doc):
-        row = [key[0], _setting(key)]
-        for agent in agents:
-            cell = by_key.get((agent, *key))
-            row.append(format_rate(cell["summary"]) if cell else "–")
-        lines.append("| " + " | ".join(row) + " |")
+    lines += ["| " + " | ".join(row) + " |" for row in rows]
     p = doc["protocol"]
     note = (f"\nSuccess rate [Wilson 95 % interval] successes/episodes; {p['episodes_per_cell']} episodes per cell, "
             f"seeds {p['first_seed']}..{p['last_seed']} ({p['kind']}); suite {doc['suite_version']}")
