@@ -55,8 +55,9 @@ def build_parser() -> argparse.ArgumentParser:
     what.add_argument("--target", action="append", metavar="EMB[,EMB]", help="embodiment(s) to evaluate on")
     what.add_argument("--target-file", metavar="ROBOT_FILE", help="evaluate on an imported URDF/MJCF robot")
     what.add_argument("--grid", action="store_true", help="the paper's nine transfer settings")
-    what.add_argument("--matrix", action="store_true",
-                      help="every ordered pair of built-ins that can both do the task, x every task")
+    what.add_argument("--matrix", action="store_true",  # with --task: that task's slice (protocol "custom")
+                      help="every ordered pair of built-ins that can both do the task, x every task (with "
+                           "--task: those tasks only, recorded as protocol custom)")
     what.add_argument("--env-opt", action="append", default=[], metavar="KEY=VALUE",
                       help="extra gym.make option (default: none, the benchmark's settings)")
     what.add_argument("--episodes", type=int, default=seeds.EVAL_EPISODES, help="episodes per cell (default %(default)s)")
@@ -139,10 +140,13 @@ def _spec(args: argparse.Namespace):
         raise ValueError("name an agent with --agent NAME (see --list)")
     chosen = [flag for flag, on in (("--grid", args.grid), ("--matrix", args.matrix)) if on]
     custom = args.task or args.target or args.target_file
-    if len(chosen) > 1 or (chosen and (custom or args.source)):
-        raise ValueError("give one of --grid, --matrix, or --task/--source/--target")
+    matrix_of_tasks = args.matrix and args.task and not (args.target or args.target_file or args.source)
+    if len(chosen) > 1 or (chosen and (custom or args.source) and not matrix_of_tasks):
+        raise ValueError("give one of --grid, --matrix (optionally with --task), or --task/--source/--target")
     if args.grid:
         cells, kind = C.grid_cells(), "grid"
+    elif matrix_of_tasks:  # a slice of the matrix: not the matrix protocol
+        cells, kind = C.matrix_cells(tuple(C.canonical_task(t) for t in _split_list(args.task))), "custom"
     elif args.matrix:
         cells, kind = C.matrix_cells(), "matrix"
     else:
