@@ -560,3 +560,23 @@ def test_agent_and_env_options_parse_as_json_and_target_one_agent():
         "num_points": 64, "reward_type": "dense", "depth_noise": 0.001}
     with pytest.raises(ValueError, match="--video"):
         cli._env_options(["render_mode=rgb_array"])
+
+
+def test_results_of_agents_run_separately_merge_into_one_checked_file(real_run, tmp_path):
+    doc = real_run[1]
+    parts = []
+    for agent in doc["agents"]:
+        part = copy.deepcopy(doc)
+        part["agents"] = [agent]
+        part["cells"] = [c for c in part["cells"] if c["agent"] == agent["name"]]
+        parts.append(part)
+    merged = R.merge_results(parts)
+    key = lambda c: (c["agent"], c["task"], c["source"], c["target"])  # noqa: E731
+    assert sorted(map(key, merged["cells"])) == sorted(map(key, doc["cells"]))
+    assert [a["name"] for a in merged["agents"]] == [a["name"] for a in doc["agents"]]
+    with pytest.raises(R.ResultsError, match="more than one results file"):
+        R.merge_results([parts[0], parts[0]])
+    other = copy.deepcopy(parts[1])
+    other["protocol"]["episodes_per_cell"] += 1
+    with pytest.raises(R.ResultsError, match="differs from results 1 in protocol"):
+        R.merge_results([parts[0], other])

@@ -20,7 +20,7 @@ _EXPORTS = {
     "Cell": "cells", "GRID": "cells", "grid_cells": "cells", "matrix_cells": "cells", "custom_cells": "cells",
     "Evaluation": "harness", "evaluate": "harness", "preflight": "harness",
     "read_results": "results", "write_results": "results", "check_results": "results", "wilson_interval": "results",
-    "ResultsError": "results", "outcomes": "results",
+    "ResultsError": "results", "outcomes": "results", "merge_results": "results",
     "markdown_table": "report", "heatmap": "report",
 }
 __all__ = sorted(_EXPORTS)

@@ -5,6 +5,7 @@
     kite-eval --agent random --matrix --backend ray --address ray://head:10001 --out matrix.json
     kite-eval --agent expert --task CubePick --source gripper --target-file my_hand.urdf
     kite-eval ... --resume            # continue an interrupted run (same command, same --out)
+    kite-eval --merge a.json b.json --out ab.json --table ab.md   # agents run separately, one table
 
 Names of tasks, embodiments and agents are case-insensitive; embodiments take their
 short aliases (wuji, allegro, shadow). The Markdown table goes to stdout, messages and
@@ -77,6 +78,8 @@ def build_parser() -> argparse.ArgumentParser:
     out.add_argument("--out", help="results JSON (default: kite-eval-results/<UTC time>.json); the journal "
                      "goes beside it as <name>.journal.jsonl")
     out.add_argument("--table", metavar="PATH", help="also write the Markdown table there")
+    out.add_argument("--merge", nargs="+", metavar="RESULTS",
+                     help="instead of running: merge results files of different agents (same protocol) into --out")
     out.add_argument("--table-layout", choices=["cells", "agents"], default="cells",
                      help="a row per cell (default) or a row per agent (the paper's table)")
     out.add_argument("--heatmap", metavar="PNG", help="heatmap of success, agents x cells (needs [render])")
@@ -192,10 +195,18 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(args.out or f"kite-eval-results/{_dt.datetime.now(_dt.timezone.utc):%Y%m%d-%H%M%S}.json")
     command = shlex.join(["kite-eval", *argv])
     try:
-        spec = _spec(args)
-        doc = evaluate(spec, out, backend=args.backend, workers=args.workers, address=args.address,
-                       resume=args.resume, overwrite=args.overwrite, video_dir=args.video,
-                       video_episodes=args.video_episodes, progress=not args.quiet, command=command)
+        if args.merge:
+            from kite_agents.evaluation.results import merge_results, read_results, write_results
+
+            if out.exists() and not args.overwrite:
+                raise FileExistsError(f"{out} exists; pass --overwrite to replace it")
+            doc = merge_results([read_results(p) for p in args.merge])
+            write_results(doc, out)
+        else:
+            spec = _spec(args)
+            doc = evaluate(spec, out, backend=args.backend, workers=args.workers, address=args.address,
+                           resume=args.resume, overwrite=args.overwrite, video_dir=args.video,
+                           video_episodes=args.video_episodes, progress=not args.quiet, command=command)
     except KeyboardInterrupt:
         journal = out.with_name(out.stem + ".journal.jsonl")
         if not journal.exists():

@@ -183,6 +183,36 @@ def read_results(path: str | Path) -> dict[str, Any]:
     return doc
 
 
+def merge_results(docs: list[dict[str, Any]]) -> dict[str, Any]:
+    """One results document of several runs of different agents under one protocol (the
+    same suite version, protocol and env options; no agent in two of them), e.g. agents
+    evaluated one at a time. The merged file records each run's command.
+
+    Raises:
+        ResultsError: fewer than two documents, or they differ in what decides outcomes.
+    """
+    if len(docs) < 2:
+        raise ResultsError("merge needs at least two results files")
+    first = docs[0]
+    for i, doc in enumerate(docs[1:], start=2):
+        for key in ("schema_version", "suite_version", "protocol", "env_kwargs"):
+            if doc[key] != first[key]:
+                raise ResultsError(f"results {i} differs from results 1 in {key}: {doc[key]!r} vs {first[key]!r}")
+    names = [a["name"] for doc in docs for a in doc["agents"]]
+    twice = sorted({n for n in names if names.count(n) > 1})
+    if twice:
+        raise ResultsError(f"agent(s) {', '.join(twice)} appear in more than one results file")
+    runs = [doc.get("run", {}) for doc in docs]
+    merged = {key: first[key] for key in ("schema_version", "suite_version", "protocol", "env_kwargs")}
+    merged.update(command=" && ".join(doc["command"] for doc in docs),
+                  created=max(doc["created"] for doc in docs),
+                  run={"backend": runs[0].get("backend", "local"), "workers": max(r.get("workers", 0) for r in runs),
+                       "wall_s": round(sum(r.get("wall_s", 0.0) for r in runs), 1)},
+                  agents=[a for doc in docs for a in doc["agents"]], cells=[c for doc in docs for c in doc["cells"]])
+    check_results(merged, where="merged results")
+    return merged
+
+
 def outcomes(doc: dict[str, Any]) -> dict[str, Any]:
     """What a results file says about the agents, without what differs between runs of
     the same evaluation (creation time, command line, run details, timings): two runs
