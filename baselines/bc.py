@@ -317,7 +317,7 @@ class TargetSpaceAgent:
             target_checkpoint_name(self.name, self.task, self.source, target),
             f"kite-baselines train {self.name} --task {self.task} --source {self.source} --target {target.name}",
             self.name, self.task, self.source)
-        self.version = f"{kite_envs.__version__}+bc{meta.get('bc_version', '?')}"
+        self.version = f"{kite_envs.__version__}+bc{BC_VERSION}"  # the code; each checkpoint records its own
         self._run = BCRunner(policy)
 
     def reset(self, seed: int) -> None:

@@ -88,7 +88,7 @@ class JointBCAgent:
         if policy.num_features != env.observation_space["point_features"].shape[-1]:
             raise ValueError(f"{name} reads {policy.num_features} part flags; "
                              f"this env gives {env.observation_space['point_features'].shape[-1]}")
-        self.version = f"{kite_envs.__version__}+bc{meta.get('bc_version', '?')}"
+        self.version = f"{kite_envs.__version__}+bc{bc.BC_VERSION}"  # the code; each checkpoint records its own
         self._run = bc.BCRunner(policy)
 
     def reset(self, seed: int) -> None:

@@ -58,6 +58,10 @@ def check_page(index: Path, screenshot: Path | None = None) -> PageCheck:
     result = PageCheck()
     try:
         driver.get(Path(index).resolve().as_uri())
+        if screenshot is not None:  # as the page opens: ranked order
+            Path(screenshot).parent.mkdir(parents=True, exist_ok=True)
+            driver.save_screenshot(str(screenshot))
+            result.screenshot = str(screenshot)
         tables = driver.find_elements(By.CSS_SELECTOR, "table.board")
         result.tables = len(tables)
         result.rows = [len(t.find_elements(By.CSS_SELECTOR, "tbody tr")) for t in tables]
@@ -77,10 +81,6 @@ def check_page(index: Path, screenshot: Path | None = None) -> PageCheck:
             values = keys()
             result.sorted_ascending = values == sorted(values)
         result.console_errors = [e["message"] for e in driver.get_log("browser") if e["level"] == "SEVERE"]
-        if screenshot is not None:
-            Path(screenshot).parent.mkdir(parents=True, exist_ok=True)
-            driver.save_screenshot(str(screenshot))
-            result.screenshot = str(screenshot)
     finally:
         driver.quit()
     return result

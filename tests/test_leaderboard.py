@@ -260,3 +260,25 @@ def test_built_page_loads_sorts_on_a_click_and_logs_no_errors_in_a_real_browser(
     assert result.sorted_descending and result.sorted_ascending
     assert result.console_errors == []
     assert (tmp_path / "shot.png").stat().st_size > 10_000
+
+
+def test_shipped_leaderboard_holds_the_measured_agents_and_verify_reruns_them(tmp_path):
+    from kite_leaderboard.cli import verify
+
+    shipped = load_all()
+    agents = {s.agent["name"] for s in shipped}
+    assert {"kite", "oracle", "physics_retarget", "retarget", "joint_bc", "expert", "random"} <= agents
+    random_sub = next(s for s in shipped if s.agent["name"] == "random")
+    matches, lines = verify(random_sub.id, 2)
+    assert matches == 2, lines
+    # A copy claiming every episode succeeded in one step is filed elsewhere and caught.
+    forged = copy.deepcopy(random_sub.results)
+    for cell in forged["cells"]:
+        for e in cell["episodes"]:
+            e.update(success=True, failure=None, length=1)
+        cell["summary"] = R.summarize(cell["episodes"])
+    folder = tmp_path / "subs"
+    file(validate(*_write(tmp_path, forged, _meta(method="Forged random")), filed=[]), folder)
+    forged_id = load_all(folder)[0].id
+    matches, lines = verify(forged_id, 2, folder=folder)
+    assert matches == 0 and all(line.startswith("DIFFERS") for line in lines)

@@ -227,8 +227,12 @@ def main(argv: list[str] | None = None) -> int:
         agent, env_id, first = errors[0]
         print(f"kite-eval: {len(errors)} episode(s) could not be run and count as failures; first: {agent} "
               f"{env_id} seed {first['seed']}: {first['error']}", file=sys.stderr)
-    print(f"wrote {out} (journal {out.with_name(out.stem + '.journal.jsonl')}; {doc['run']['wall_s']:.1f} s, "
-          f"{doc['run']['backend']} x {doc['run']['workers']})", file=sys.stderr)
+    if args.merge:
+        print(f"wrote {out} (merged {len(args.merge)} results files; their runs took {doc['run']['wall_s']:.1f} s)",
+              file=sys.stderr)
+    else:
+        print(f"wrote {out} (journal {out.with_name(out.stem + '.journal.jsonl')}; {doc['run']['wall_s']:.1f} s, "
+              f"{doc['run']['backend']} x {doc['run']['workers']})", file=sys.stderr)
     if args.table:
         Path(args.table).write_text(table + "\n")
         print(f"wrote {args.table}", file=sys.stderr)
