@@ -21,6 +21,7 @@ parser.add_argument("--episodes", type=int, default=10)
 parser.add_argument("--quick", action="store_true", help="CI budget: 60 steps, 1 episode")
 args = parser.parse_args()
 out = Path(args.out).resolve()
+out.mkdir(parents=True, exist_ok=True)
 os.environ["KITE_DATA_DIR"] = str(out / "kite-data")  # before kite_agents reads it
 
 import kite_envs  # noqa: E402
