@@ -167,6 +167,14 @@ def retarget_trajectory(source_targets: np.ndarray, source: Embodiment, target: 
 UNTRACKED_INFO = ("time", "is_success", "contact_points", "contact_normals", "contact_count", "contact_links")
 
 
+def task_state(info: dict[str, Any]) -> dict[str, np.ndarray]:
+    """The numeric task state of an env ``info`` (one step) or of a demonstration's
+    ``infos`` (stacked): object position, pump travel, key travel... (what
+    ``physics_retarget`` tracks), without time, success and the contact set."""
+    return {k: np.asarray(v, np.float64) for k, v in info.items()
+            if k not in UNTRACKED_INFO and np.issubdtype(np.asarray(v).dtype, np.number)}
+
+
 @dataclass
 class Rollout:
     """One open-loop replay in the target's env."""
@@ -189,9 +197,8 @@ def replay(env: gym.Env, seed: int, targets: np.ndarray, episode: int = 0) -> Ro
         actions.append(action)
         for k, v in obs.items():
             observations[k].append(v)
-        for k, v in info.items():
-            if k not in UNTRACKED_INFO and np.issubdtype(np.asarray(v).dtype, np.number):
-                state.setdefault(k, []).append(np.asarray(v, np.float64))
+        for k, v in task_state(info).items():
+            state.setdefault(k, []).append(v)
         success = success or bool(info["is_success"])
         if terminated or truncated:
             break
@@ -215,7 +222,7 @@ def _cache_path(task: str, source: Embodiment, target: Embodiment) -> Path:
     from kite_envs.experts.plans import robot_fingerprint
 
     key = f"{task}-{source.name}-{robot_fingerprint(source)}-{target.name}-{robot_fingerprint(target)}-v{RETARGET_VERSION}"
-    return Path(checkpoints.user_dir()).parent / "retargeted" / f"{key}.npz"
+    return checkpoints.user_dir().parent / "retargeted" / f"{key}.npz"
 
 
 def retargeted(task: str, source: str, target: str, demos: int, progress: bool = True) -> list[Retargeted]:
@@ -229,6 +236,7 @@ def retargeted(task: str, source: str, target: str, demos: int, progress: bool =
     dataset = demo_io.load_or_record(task, source, demos, progress=progress)
     seeds = demo_io.episode_seeds(dataset, demos)
     cached: dict[str, np.ndarray] = {}
+    solved = False
     if path.exists():
         with np.load(path, allow_pickle=False) as data:
             cached = dict(data)
@@ -236,17 +244,18 @@ def retargeted(task: str, source: str, target: str, demos: int, progress: bool =
     episodes = zip(dataset.iterate_episodes(), seeds)
     for i, (ep, seed) in enumerate(tqdm(list(episodes), desc=f"retarget {task} {source}->{target}",
                                         disable=not progress)):
-        state = {k: np.asarray(v, np.float64)[1:] for k, v in ep.infos.items()
-                 if k not in UNTRACKED_INFO and np.issubdtype(np.asarray(v).dtype, np.number)}
+        state = {k: v[1:] for k, v in task_state(ep.infos).items()}  # infos hold the reset frame too
         if f"{seed}/targets" in cached:
             targets, residual = cached[f"{seed}/targets"], float(cached[f"{seed}/residual"])
         else:
             targets, res = retarget_trajectory(np.asarray(ep.actions, np.float64), source_e, target_e)
             residual = float(np.median(res))
             cached[f"{seed}/targets"], cached[f"{seed}/residual"] = targets, np.asarray(residual)
+            solved = True
         out.append(Retargeted(seed, targets, residual, state))
-    path.parent.mkdir(parents=True, exist_ok=True)
-    np.savez(path, **cached)
+    if solved:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        np.savez(path, **cached)
     return out
 
 

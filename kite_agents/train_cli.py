@@ -165,11 +165,8 @@ def train_policy_command(args: argparse.Namespace) -> int:
             raise SystemExit("kite-train: --target-demos needs --target (the robot whose demonstrations fine-tune pi)")
         target = kite_envs.embodiments.load(args.target).name
         initial, _, _ = load_policy(task, source, encoder_digest)
-        dataset = demos.load_or_record(task, target, n_target)
-        frames = train_policy.demo_frames(dataset, max_episodes=n_target)
-    else:
-        dataset = demos.load_or_record(task, source, args.demos)
-        frames = train_policy.demo_frames(dataset, max_episodes=args.demos)
+    robot, count = (target, n_target) if n_target else (source, args.demos)  # whose demonstrations pi learns from
+    frames = train_policy.demo_frames(demos.load_or_record(task, robot, count), max_episodes=count)
     steps = args.steps if args.steps is not None else (FINETUNE_STEPS if n_target else 3000)
     result = train_policy.train(frames, encoder, steps=steps, seed=args.seed, initial=initial,
                                 lr=FINETUNE_LR if n_target else 1e-3)

@@ -98,9 +98,8 @@ def _expert_episode(task: str, embodiment: str, seed: int):
         action = expert.act(obs)
         obs, _, terminated, truncated, info = env.step(action)
         actions.append(action)
-        for k, v in info.items():
-            if k not in retarget.UNTRACKED_INFO and np.issubdtype(np.asarray(v).dtype, np.number):
-                state.setdefault(k, []).append(np.asarray(v, np.float64))
+        for k, v in retarget.task_state(info).items():
+            state.setdefault(k, []).append(v)
         done = terminated or truncated
     return np.asarray(actions, np.float64), {k: np.stack(v) for k, v in state.items()}
 
