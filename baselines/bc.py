@@ -213,7 +213,8 @@ def train(frames: Frames, *, steps: int = 2000, batch: int = 128, lr: float = 1e
     sample = torch.from_numpy(rng.choice(train_idx, size=min(4096, len(train_idx)), replace=False))
     policy.fit_normalisation(points[sample], features[sample], qpos[sample], actions[sample])
     optimiser = torch.optim.Adam(policy.parameters(), lr=lr)
-    schedule = torch.optim.lr_scheduler.OneCycleLR(optimiser, max_lr=lr, total_steps=steps, pct_start=0.05)
+    schedule = torch.optim.lr_scheduler.OneCycleLR(optimiser, max_lr=lr, total_steps=steps,
+                                                   pct_start=max(0.05, 2.0 / steps))  # >= 2 warm-up steps: short runs work
     result = Training(policy, episodes=len(episodes), frames=len(frames.actions))
     start = time.perf_counter()
     bar = tqdm(range(steps), desc=desc, disable=not progress)

@@ -48,6 +48,7 @@ _BUILTIN: dict[str, str] = {
     "kite": "kite_agents.kite:KiteAgent",
     "kite-paper": "kite_agents.kite:make_kite_paper",
     "oracle": "kite_agents.oracle:OracleAgent",
+    "kite-nolatent": "kite_agents.no_latent:NoLatentAgent",
 }
 _REGISTERED: dict[str, Callable[..., "Agent"]] = {}
 

@@ -3,6 +3,7 @@
     kite-train decoders                                  # E, R and every built-in's decoder, jointly
     kite-train decoders --embodiments WujiHand Gripper   # a subset, jointly (E retrained)
     kite-train decoders --embodiment-file my_hand.urdf   # one new robot against the frozen E
+    kite-train decoders --no-latent --embodiments WujiHand   # the ablation: decoders on the contacts, no z
     kite-train policy --task CubePick --source Gripper --demos 400
     kite-train policy --task BottlePump --source WujiHand --target AllegroHand --target-demos 10   # few-shot
     kite-train report                                    # held-out decoder report of the installed checkpoints
@@ -100,11 +101,17 @@ def report_command(args: argparse.Namespace) -> int:
 def train_decoders_command(args: argparse.Namespace) -> int:
     import torch
 
-    from kite_agents import train_decoders
+    from kite_agents import no_latent, train_decoders
     from kite_agents.models import load_encoder
 
     out = Path(args.out) if args.out else checkpoints.user_dir()
-    if args.embodiment_file:
+    if args.no_latent and args.embodiment_file:
+        raise SystemExit("kite-train: --no-latent takes built-ins (--embodiments), not --embodiment-file")
+    if args.no_latent:
+        names = args.embodiments or list(kite_envs.embodiments.names())
+        embodiments = [kite_envs.embodiments.load(n) for n in names]
+        frozen, frozen_digest = (no_latent.FlatContacts(), no_latent.FlatReadout()), "none (no latent)"
+    elif args.embodiment_file:
         embodiment = kite_envs.embodiments.load(args.embodiment_file, name=args.name, **_robot_options(args))
         embodiments = [embodiment]
         encoder, readout, frozen_digest = load_encoder()
@@ -114,7 +121,9 @@ def train_decoders_command(args: argparse.Namespace) -> int:
         embodiments = [kite_envs.embodiments.load(n) for n in names]
         frozen, frozen_digest = None, ""
     start = time.perf_counter()
-    result = train_decoders.train(embodiments, steps=args.steps, batch=args.batch, seed=args.seed, encoder=frozen)
+    intent_dim = no_latent.FLAT_DIM if args.no_latent else train_decoders.INTENT_DIM
+    result = train_decoders.train(embodiments, steps=args.steps, batch=args.batch, seed=args.seed, encoder=frozen,
+                                  intent_dim=intent_dim)
     print(f"trained {', '.join(e.name for e in embodiments)} in {result.seconds:.0f} s "
           f"({result.triples / result.seconds * 60 / 1e6:.2f} M triples/min incl. training)")
     meta = {"kite_version": KITE_VERSION, "suite_version": kite_envs.__version__, "steps": args.steps,
@@ -127,9 +136,11 @@ def train_decoders_command(args: argparse.Namespace) -> int:
         encoder_digest = checkpoints.sha256(encoder_path)
     reports = []
     for emb in embodiments:
-        path = checkpoints.save(out, checkpoints.decoder_file(emb), {"decoder": result.decoders[emb.name]},
+        file = no_latent.decoder_file(emb) if args.no_latent else checkpoints.decoder_file(emb)
+        path = checkpoints.save(out, file, {"decoder": result.decoders[emb.name]},
                                 {**meta, "embodiment": emb.name, "joint_names": list(emb.joint_names), "width": 256,
-                                 "frozen_encoder": bool(frozen), "encoder_sha256": encoder_digest})
+                                 "frozen_encoder": bool(frozen), "encoder_sha256": encoder_digest,
+                                 "no_latent": bool(args.no_latent)})
         print(f"wrote {path}")
         if args.report_samples:
             with torch.no_grad():
@@ -138,8 +149,9 @@ def train_decoders_command(args: argparse.Namespace) -> int:
             reports.append(rep)
             print(_report_line(rep))
     keys = ["decoder_mse"] + ([] if frozen else ["readout_loss"]) + [f"mse/{e.name}" for e in embodiments]
-    print(_plot(result.history, keys, Path(args.plot or out / "decoders-curve.png"), "decoder training"))
-    report_path = Path(args.report or out / "decoders-report.json")
+    stem = "decoders-nolatent" if args.no_latent else "decoders"
+    print(_plot(result.history, keys, Path(args.plot or out / f"{stem}-curve.png"), "decoder training"))
+    report_path = Path(args.report or out / f"{stem}-report.json")
     report_path.write_text(json.dumps({"meta": meta, "reports": reports, "history": result.history}, indent=1))
     print(f"report: {report_path}; total {time.perf_counter() - start:.0f} s")
     return 0
@@ -197,6 +209,8 @@ def build_parser() -> argparse.ArgumentParser:
     dec.add_argument("--name", help="name for --embodiment-file (default: from the file)")
     dec.add_argument("--root-link", help="import option for --embodiment-file")
     dec.add_argument("--package-dir", action="append", help="import option for --embodiment-file (repeatable)")
+    dec.add_argument("--no-latent", action="store_true",
+                     help="the ablation: decoders conditioned on the canonical contacts, not on z (kite-nolatent)")
     dec.add_argument("--steps", type=int, default=4000)
     dec.add_argument("--batch", type=int, default=256, help="triples per embodiment per step")
     dec.add_argument("--report-samples", type=int, default=2000, help="held-out triples per robot (0: no report)")

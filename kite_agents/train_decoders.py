@@ -21,7 +21,7 @@ import torch
 from tqdm import tqdm
 
 from kite_agents.decoder import ActionDecoder
-from kite_agents.encoder import ContactEncoder, IntentReadout, patch_error_mm, set_loss
+from kite_agents.encoder import INTENT_DIM, ContactEncoder, IntentReadout, patch_error_mm, set_loss
 from kite_agents.refine import realisation_error, realise
 from kite_agents.synthetic import SyntheticIntents, Triples
 from kite_envs.embodiments.base import Embodiment
@@ -49,12 +49,14 @@ def _tensors(batch: Triples) -> dict[str, torch.Tensor]:
 
 def train(embodiments: list[Embodiment], *, steps: int = 4000, batch: int = 256, lr: float = 1e-3, seed: int = 0,
           encoder: tuple[ContactEncoder, IntentReadout] | None = None, progress: bool = True,
-          log_every: int = 50) -> DecoderTraining:
+          log_every: int = 50, intent_dim: int = INTENT_DIM) -> DecoderTraining:
     """Train decoders for ``embodiments`` (and E, R unless ``encoder`` is given, frozen).
 
     Args:
         steps: optimiser steps; each sees ``batch`` fresh triples per embodiment.
         seed: seeds the samplers (embodiment i uses ``seed + i``) and torch.
+        intent_dim: the width of what ``encoder`` outputs (the no-latent ablation's
+            :class:`kite_agents.no_latent.FlatContacts` gives 32).
     """
     torch.manual_seed(seed)
     samplers = [SyntheticIntents(e, seed=seed + i) for i, e in enumerate(embodiments)]
@@ -62,12 +64,13 @@ def train(embodiments: list[Embodiment], *, steps: int = 4000, batch: int = 256,
     enc, readout = encoder if encoder is not None else (ContactEncoder(), IntentReadout())
     for module in (enc, readout):
         module.requires_grad_(not frozen)
-    decoders = {e.name: ActionDecoder(e.joint_limits) for e in embodiments}
+    decoders = {e.name: ActionDecoder(e.joint_limits, intent_dim=intent_dim) for e in embodiments}
     params = [p for d in decoders.values() for p in d.parameters()]
     if not frozen:
         params += list(enc.parameters()) + list(readout.parameters())
     optimiser = torch.optim.Adam(params, lr=lr)
-    schedule = torch.optim.lr_scheduler.OneCycleLR(optimiser, max_lr=lr, total_steps=steps, pct_start=0.05)
+    schedule = torch.optim.lr_scheduler.OneCycleLR(optimiser, max_lr=lr, total_steps=steps,
+                                                   pct_start=max(0.05, 2.0 / steps))  # >= 2 warm-up steps: short runs work
     result = DecoderTraining(enc, readout, decoders, frozen_encoder=frozen)
 
     def next_batches() -> list[dict[str, torch.Tensor]]:

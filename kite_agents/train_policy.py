@@ -97,7 +97,8 @@ def train(frames: Frames, encoder: ContactEncoder, *, steps: int = 3000, batch: 
     if initial is not None:
         policy.load_state_dict(initial.state_dict())
     optimiser = torch.optim.Adam(policy.parameters(), lr=lr)
-    schedule = torch.optim.lr_scheduler.OneCycleLR(optimiser, max_lr=lr, total_steps=steps, pct_start=0.05)
+    schedule = torch.optim.lr_scheduler.OneCycleLR(optimiser, max_lr=lr, total_steps=steps,
+                                                   pct_start=max(0.05, 2.0 / steps))  # >= 2 warm-up steps: short runs work
     result = PolicyTraining(policy, episodes=len(episodes), frames=len(labels))
     n = points.shape[1]
     start = time.perf_counter()

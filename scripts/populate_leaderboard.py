@@ -1,6 +1,6 @@
 """File the suite's own measured grid as leaderboard submissions, one per agent, and build the site.
 
-    python scripts/populate_leaderboard.py docs/bench/baselines-grid.json
+    python scripts/populate_leaderboard.py docs/bench/grid-table.json [more results files ...]
 
 Replaces what is in ``leaderboard/submissions/`` (each agent is one method), then writes
 ``leaderboard/site/`` (index.html, heatmap, leaderboard.md).
@@ -19,6 +19,7 @@ from kite_leaderboard.submission import SUBMISSIONS_DIR, file, validate
 METHODS = {
     "kite": "KITE (this suite's implementation, FK-refined decoder)",
     "kite-paper": "KITE (decoder output as is)",
+    "kite-nolatent": "KITE without the latent (decoder on the canonical contacts; ablation)",
     "oracle": "Oracle intent (replayed source expert's contacts, target decoder)",
     "physics_retarget": "Physics-refined retargeting + BC",
     "retarget": "Kinematic retargeting + BC",
@@ -28,20 +29,23 @@ METHODS = {
 }
 
 
-def main(results: str) -> int:
-    doc = json.loads(Path(results).read_text())
+def main(*results: str) -> int:
     for old in SUBMISSIONS_DIR.glob("*.json"):
         old.unlink()
     with tempfile.TemporaryDirectory() as tmp:
-        for agent in (a["name"] for a in doc["agents"]):
-            meta = Path(tmp) / f"{agent}.json"
-            meta.write_text(json.dumps({"method": METHODS.get(agent, agent), "authors": ["KITE suite"],
-                                        "paper": None, "code": None}))
-            print("filed", file(validate(Path(results), meta, agent=agent)))
+        for path in results:
+            doc = json.loads(Path(path).read_text())
+            for agent in (a["name"] for a in doc["agents"]):
+                meta = Path(tmp) / f"{agent}.json"
+                meta.write_text(json.dumps({"method": METHODS.get(agent, agent), "authors": ["KITE suite"],
+                                            "paper": None, "code": None}))
+                print("filed", file(validate(Path(path), meta, agent=agent)))
     for path in site.build(Path(__file__).resolve().parents[1] / "leaderboard" / "site"):
         print("wrote", path)
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main(sys.argv[1]))
+    if len(sys.argv) < 2:
+        sys.exit(__doc__)
+    sys.exit(main(*sys.argv[1:]))

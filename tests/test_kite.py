@@ -178,6 +178,28 @@ def test_kite_with_shipped_checkpoints_beats_random_and_repeats_itself():
     assert _episode("kite", env_id, seed, 40) == kite  # same seed, same episode
 
 
+def test_no_latent_ablation_with_shipped_decoders_beats_random_and_repeats_itself():
+    env_id, seed = "KITE/CubePick-AllegroHand-v0", 10_000_000
+    ablation = _episode("kite-nolatent", env_id, seed, 30)
+    assert ablation[0] > _episode("random", env_id, seed, 30)[0]
+    assert _episode("kite-nolatent", env_id, seed, 30) == ablation
+
+
+def test_no_latent_decoders_train_and_are_found_by_the_ablation(tmp_path, monkeypatch):
+    from kite_agents import no_latent
+
+    monkeypatch.setenv("KITE_DATA_DIR", str(tmp_path))
+    done = subprocess.run([sys.executable, "-m", "kite_agents.train_cli", "decoders", "--no-latent", "--embodiments",
+                           "Gripper", "--steps", "20", "--report-samples", "0"], capture_output=True, text=True,
+                          timeout=600)
+    assert done.returncode == 0, done.stderr[-2000:]
+    gripper = kite_envs.embodiments.load("Gripper")
+    assert (checkpoints.user_dir() / no_latent.decoder_file(gripper)).exists()
+    assert not (checkpoints.user_dir() / checkpoints.ENCODER_FILE).exists()  # E is not retrained or replaced
+    q = no_latent.load_decoder(gripper).decode(gripper.clip(np.zeros(gripper.num_joints)), torch.zeros(32))
+    assert q.shape == (gripper.num_joints,) and np.all(np.isfinite(q))
+
+
 def test_new_robot_decoder_trains_from_its_file_and_is_found_again(tmp_path, monkeypatch):
     monkeypatch.setenv("KITE_DATA_DIR", str(tmp_path / "data"))
     urdf = three_finger_urdf(tmp_path)
@@ -203,3 +225,19 @@ def test_kite_train_refuses_bad_requests_with_reasons(capsys):
         train_cli.main(["policy", "--task", "Juggle", "--source", "Gripper", "--demos", "5"])
     assert train_cli.main(["decoders", "--embodiments", "NoSuchHand", "--steps", "1"]) == 2
     assert "NoSuchHand" in capsys.readouterr().err
+
+
+def test_no_latent_ablation_reads_back_its_contacts_and_names_its_training_command(tmp_path, monkeypatch):
+    from kite_agents.encoder import sort_patches
+    from kite_agents.no_latent import FlatContacts, FlatReadout
+
+    patches = torch.from_numpy(np.stack([canonicalize(*_pinch(np.random.default_rng(s), 5)) for s in range(3)]))
+    flat = FlatContacts()(patches)
+    assert flat.shape == (3, MAX_PATCHES * 8)
+    torch.testing.assert_close(FlatReadout()(flat), sort_patches(patches), atol=1e-6, rtol=0)
+    torch.testing.assert_close(FlatContacts()(patches.flip(1)), flat)  # the patches' order does not matter
+    monkeypatch.setenv("KITE_DATA_DIR", str(tmp_path))
+    monkeypatch.setattr(checkpoints, "SHIPPED_DIR", tmp_path / "nothing")
+    env = gym.make("KITE/CubePick-AllegroHand-v0")
+    with pytest.raises(MissingCheckpointError, match="kite-train decoders --no-latent --embodiments AllegroHand"):
+        make_agent("kite-nolatent", env, source="Gripper")

@@ -47,7 +47,8 @@ def build_parser() -> argparse.ArgumentParser:
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     what = p.add_argument_group("what to evaluate")
     what.add_argument("--agent", "--agents", dest="agents", action="append", metavar="NAME[,NAME]",
-                      help="agent(s), comma-separated (built-in: expert, random, kite, kite-paper, oracle; see --list)")
+                      help="agent(s), comma-separated (built-in: expert, random, kite, kite-paper, oracle, "
+                           "kite-nolatent; see --list)")
     what.add_argument("--agent-opt", action="append", default=[], metavar="[AGENT:]KEY=VALUE",
                       help="an agent option (JSON value, else a string); AGENT: limits it to one agent")
     what.add_argument("--task", action="append", metavar="TASK[,TASK]", help="task(s): CubePick, KeyboardPress, "
