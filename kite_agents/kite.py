@@ -25,6 +25,15 @@ from kite_agents.models import load_deployment, load_policy
 POLICY_POINTS = 256  # points of the cloud pi reads per step (a seeded subset; it was trained on 256)
 
 
+def policy_input(observation: dict[str, np.ndarray], rng: np.random.Generator) -> tuple[torch.Tensor, torch.Tensor]:
+    """pi's view of an observation: a seeded subset of :data:`POLICY_POINTS` cloud points and
+    their part flags, as (1, N, 3) and (1, N, F) tensors. Nothing else (no ``qpos``)."""
+    points, features = observation["point_cloud"], observation["point_features"]
+    pick = rng.choice(len(points), size=min(POLICY_POINTS, len(points)), replace=False)
+    return (torch.as_tensor(points[pick], dtype=torch.float32)[None],
+            torch.as_tensor(features[pick], dtype=torch.float32)[None])
+
+
 class KiteAgent:
     """KITE zero-shot: a source-trained intent policy, the target's kinematic decoder.
 
@@ -59,10 +68,7 @@ class KiteAgent:
     @torch.no_grad()
     def intent(self, observation: dict[str, np.ndarray]) -> torch.Tensor:
         """z_t from the cloud and z_{t-1} (updates the agent's latent)."""
-        points, features = observation["point_cloud"], observation["point_features"]
-        pick = self._rng.choice(len(points), size=min(POLICY_POINTS, len(points)), replace=False)
-        p = torch.as_tensor(points[pick], dtype=torch.float32)[None]
-        f = torch.as_tensor(features[pick], dtype=torch.float32)[None]
+        p, f = policy_input(observation, self._rng)
         self._z = self.policy(p, f, self._z, self.encoder)
         return self._z[0]
 

@@ -26,7 +26,7 @@ from kite_agents import checkpoints
 from kite_agents.canonical import MAX_PATCHES, PATCH_DIM, empty_patches
 from kite_agents.decoder import ActionDecoder
 from kite_agents.encoder import EXTENT_SCALE, WORKSPACE_CENTRE, WORKSPACE_SCALE, normalise_patches, sort_patches
-from kite_agents.kite import POLICY_POINTS
+from kite_agents.kite import policy_input
 from kite_agents.models import IntentDecoder, _missing, canonical_source, load_encoder, load_policy
 from kite_envs.embodiments.base import Embodiment
 
@@ -97,10 +97,7 @@ class NoLatentAgent:
 
     @torch.no_grad()
     def act(self, observation: dict[str, np.ndarray]) -> np.ndarray:
-        points, features = observation["point_cloud"], observation["point_features"]
-        pick = self._rng.choice(len(points), size=min(POLICY_POINTS, len(points)), replace=False)
-        p = torch.as_tensor(points[pick], dtype=torch.float32)[None]
-        f = torch.as_tensor(features[pick], dtype=torch.float32)[None]
+        p, f = policy_input(observation, self._rng)
         patches = self.policy.patches(p, f, self._z)
         self._z = self.encoder(patches)  # pi's own z_{t-1} input, as in training
         return self.decoder.decode(observation["qpos"], self.flat(patches)[0]).astype(np.float32)

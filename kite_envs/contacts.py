@@ -39,6 +39,16 @@ class ContactSet:
     def __len__(self) -> int:
         return int(self.points.shape[0])
 
+    def with_near(self) -> "ContactSet":
+        """The contacts and their near-touches as one set (what a task with a touch gap
+        counts as touching; BottlePump's hold). ``self`` when there are none."""
+        near = self.near
+        if near is None or len(near) == 0:
+            return self
+        return ContactSet(np.concatenate([self.points, near.points]), np.concatenate([self.normals, near.normals]),
+                          np.concatenate([self.robot_bodies, near.robot_bodies]),
+                          np.concatenate([self.object_geoms, near.object_geoms]))
+
 
 class ContactExtractor:
     """Filters a scene's contacts to robot-vs-object pairs.

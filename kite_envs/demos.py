@@ -4,8 +4,8 @@
     kite-demos --task KeyboardPress --embodiment WujiHand --episodes 20 --data-path ./datasets
     kite-demos --task CubePick --embodiment panda.urdf --root-link panda_hand --episodes 10
 
-The dataset id is ``kite/<task>-<embodiment>-expert-v0`` in lower case, e.g.
-``kite/cubepick-gripper-expert-v0``; an existing one is only replaced with
+The dataset id is ``kite/<task>-<embodiment>-expert-v1`` in lower case, e.g.
+``kite/cubepick-gripper-expert-v1``; an existing one is only replaced with
 ``--overwrite``. ``--embodiment`` is a built-in name or alias, or a URDF/MJCF file
 (imported like :func:`kite_envs.register_embodiment`, with ``--root-link``,
 ``--package-dir``, ``--mount-rpy``, ``--inertia-from-geometry``).
@@ -14,7 +14,8 @@ Each episode stores, per frame: the observation (point cloud, point features, qp
 the action, reward, termination/truncation, and in ``infos`` the contact set padded to
 ``MAX_CONTACTS`` (``contact_points`` (K, 3), ``contact_normals`` (K, 3),
 ``contact_count``, ``contact_links`` = index into the dataset's link names or -1),
-``is_success`` and the task's numeric privileged state. Seeds are ``seed_start ..``
+``is_success`` and the task's numeric privileged state. (v1: the contact sets include a
+task's near-touches, see :mod:`kite_envs.env`; v0 datasets lack BottlePump's hold.) Seeds are ``seed_start ..``
 (demonstration range, see :mod:`kite_envs.seeds`); every episode's seed is stored.
 
 Link names: ``link_names(dataset)`` (also ``dataset.storage.metadata["link_names"]``)
@@ -78,8 +79,8 @@ def episode_seeds(dataset: Any, episodes: int | None = None) -> list[int]:
 
 
 def dataset_id(task: str, embodiment: str) -> str:
-    """``kite/<task>-<embodiment>-expert-v0`` in lower case (Minari's id form)."""
-    return f"kite/{task.lower()}-{embodiment.lower()}-expert-v0"
+    """``kite/<task>-<embodiment>-expert-v1`` in lower case (Minari's id form)."""
+    return f"kite/{task.lower()}-{embodiment.lower()}-expert-v1"
 
 
 def _frame_info(info: dict[str, Any], link_index: dict[str, int]) -> dict[str, np.ndarray]:
@@ -223,8 +224,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--num-points", type=_positive, default=512)
     parser.add_argument("--only-success", action="store_true", help="keep successful episodes only")
     parser.add_argument("--data-path", help="folder for the dataset (default: Minari's)")
-    parser.add_argument("--dataset-id", help="default: kite/<task>-<embodiment>-expert-v0 in lower case, "
-                                             "e.g. kite/cubepick-gripper-expert-v0")
+    parser.add_argument("--dataset-id", help="default: kite/<task>-<embodiment>-expert-v1 in lower case, "
+                                             "e.g. kite/cubepick-gripper-expert-v1")
     parser.add_argument("--overwrite", action="store_true", help="replace an existing dataset of that id")
     robot = parser.add_argument_group("robot files (when --embodiment is a path)")
     robot.add_argument("--embodiment-name", help="name of the imported robot (default: from the file name)")

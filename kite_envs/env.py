@@ -23,7 +23,10 @@ Observation (``Dict``):
                        not see the robot ignore it).
 
 ``info`` every step: ``contact_points`` (K, 3) and ``contact_normals`` (K, 3) on the
-object surfaces (normals out of the object), ``contact_links`` (tuple of K robot link names),
+object surfaces (normals out of the object), ``contact_links`` (tuple of K robot link names);
+with a task that counts near-touches as touching (BottlePump: links within 1 mm of the
+bottle), these are included, since stiff contacts that merely rest on a surface flicker
+between touching and not at the physics step;
 ``is_success``, the task's privileged state (``object_pos``, ``key_press``, ...), and
 ``unstable`` / ``failure`` (a reason string) when the episode ended that way.
 
@@ -356,7 +359,7 @@ class KiteEnv(gym.Env):
                 "qpos": qpos}
 
     def _info(self, status) -> dict[str, Any]:
-        contacts = self._last_contacts
+        contacts = self._last_contacts.with_near()
         points, normals = contacts.points, contacts.normals
         names = self._body_names
         links = tuple(names[b] for b in contacts.robot_bodies.tolist())

@@ -18,7 +18,7 @@ def test_demos_round_trip(tmp_path, monkeypatch, capsys):
                        "--num-points", "32", "--data-path", str(tmp_path)]) == 0
     import minari
 
-    dataset = minari.load_dataset("kite/keyboardpress-gripper-expert-v0")
+    dataset = minari.load_dataset("kite/keyboardpress-gripper-expert-v1")
     assert dataset.total_episodes == 2
     assert [m["seed"] for m in dataset.storage.get_episode_metadata([0, 1])] == [0, 1]
     meta = json.loads(dataset.storage.metadata["description"])
@@ -45,10 +45,10 @@ def test_demos_round_trip(tmp_path, monkeypatch, capsys):
     capsys.readouterr()
     assert demos.main(args) == 2
     err = capsys.readouterr().err
-    assert "kite/keyboardpress-gripper-expert-v0 already exists" in err and "--overwrite" in err
+    assert "kite/keyboardpress-gripper-expert-v1 already exists" in err and "--overwrite" in err
     assert "Traceback" not in err
     assert demos.main(args + ["--overwrite"]) == 0
-    assert minari.load_dataset("kite/keyboardpress-gripper-expert-v0").total_episodes == 1
+    assert minari.load_dataset("kite/keyboardpress-gripper-expert-v1").total_episodes == 1
 
 
 def test_demo_seeds_stay_out_of_the_evaluation_range(tmp_path):
@@ -86,8 +86,8 @@ def test_help_shows_the_real_lower_case_dataset_id(capsys):
     with pytest.raises(SystemExit):
         demos.main(["--help"])
     text = capsys.readouterr().out
-    assert "kite/cubepick-gripper-expert-v0" in text and "--overwrite" in text and "--root-link" in text
-    assert demos.dataset_id("CubePick", "Gripper") == "kite/cubepick-gripper-expert-v0"
+    assert "kite/cubepick-gripper-expert-v1" in text and "--overwrite" in text and "--root-link" in text
+    assert demos.dataset_id("CubePick", "Gripper") == "kite/cubepick-gripper-expert-v1"
 
 
 def test_cli_records_an_imported_robot_file_with_its_options(tmp_path, monkeypatch):
@@ -100,7 +100,7 @@ def test_cli_records_an_imported_robot_file_with_its_options(tmp_path, monkeypat
                        "--data-path", str(tmp_path / "data")]) == 0
     import minari
 
-    dataset = minari.load_dataset("kite/keyboardpress-demoarmhand-expert-v0")
+    dataset = minari.load_dataset("kite/keyboardpress-demoarmhand-expert-v1")
     names = demos.link_names(dataset)
     assert "palm" in names and "upper_arm" not in names  # the arm was dropped
     assert dataset.spec.action_space.shape == (9,)

@@ -179,3 +179,25 @@ def test_expert_pumps_while_holding():
     assert info["is_success"] and strokes[-1] == "done"
     assert any(held_at_bottom)  # the stroke's bottom is reached while holding
     assert info["tilt"] < np.radians(15)
+
+
+def test_bottle_hold_shows_in_the_contact_ground_truth():
+    """A finger resting on the neck flickers in and out of MuJoCo's contacts; the info's
+    contact set includes the near-touches the hold counts, so a held frame shows the hold."""
+    env = gym.make("KITE/BottlePump-WujiHand-v0", **SMALL)
+    expert = kite_envs.make_expert(env)
+    obs, info = env.reset(seed=7)
+    expert.reset()
+    held, shown = 0, 0
+    done = False
+    while not done:
+        obs, _, terminated, truncated, info = env.step(expert.act(obs))
+        if info["held"]:
+            held += 1
+            horizontal = info["contact_normals"][:, :2]
+            horizontal = horizontal[np.linalg.norm(horizontal, axis=1) > 0.3]
+            horizontal /= np.linalg.norm(horizontal, axis=1, keepdims=True)
+            shown += bool(len(horizontal) >= 2 and (horizontal @ horizontal.T).min() <= np.cos(np.radians(120)))
+        done = terminated or truncated
+    assert held >= 10
+    assert shown >= 0.8 * held  # opposite-side contacts in (almost) every held frame
