@@ -20,18 +20,38 @@ import torch
 import kite_envs
 from kite_agents.canonical import empty_patches
 from kite_agents.checkpoints import combined_digest
+from kite_agents.encoder import ContactEncoder
 from kite_agents.models import load_deployment, load_policy
+from kite_agents.policy import IntentPolicy
 
 POLICY_POINTS = 256  # points of the cloud pi reads per step (a seeded subset; it was trained on 256)
 
 
-def policy_input(observation: dict[str, np.ndarray], rng: np.random.Generator) -> tuple[torch.Tensor, torch.Tensor]:
-    """pi's view of an observation: a seeded subset of :data:`POLICY_POINTS` cloud points and
-    their part flags, as (1, N, 3) and (1, N, F) tensors. Nothing else (no ``qpos``)."""
-    points, features = observation["point_cloud"], observation["point_features"]
-    pick = rng.choice(len(points), size=min(POLICY_POINTS, len(points)), replace=False)
-    return (torch.as_tensor(points[pick], dtype=torch.float32)[None],
-            torch.as_tensor(features[pick], dtype=torch.float32)[None])
+class PolicyLoop:
+    """pi run closed loop: its own previous latent z_{t-1} (E of no contacts at an episode
+    start) and a cloud subsample seeded by the episode seed. Sees only the cloud and its
+    part flags (:data:`POLICY_POINTS` points), never ``qpos``."""
+
+    def __init__(self, policy: IntentPolicy, encoder: ContactEncoder) -> None:
+        self.policy, self.encoder = policy, encoder
+        with torch.no_grad():
+            self._z_empty = encoder(torch.from_numpy(empty_patches((1,))))
+        self.reset(0)
+
+    def reset(self, seed: int) -> None:
+        self.z = self._z_empty
+        self._rng = np.random.default_rng(seed)
+
+    @torch.no_grad()
+    def step(self, observation: dict[str, np.ndarray]) -> torch.Tensor:
+        """pi's patches (1, K, 8) for this observation; ``self.z`` becomes E(patches)."""
+        points, features = observation["point_cloud"], observation["point_features"]
+        pick = self._rng.choice(len(points), size=min(POLICY_POINTS, len(points)), replace=False)
+        p = torch.as_tensor(points[pick], dtype=torch.float32)[None]
+        f = torch.as_tensor(features[pick], dtype=torch.float32)[None]
+        patches = self.policy.patches(p, f, self.z)
+        self.z = self.encoder(patches)
+        return patches
 
 
 class KiteAgent:
@@ -55,22 +75,16 @@ class KiteAgent:
         self.checkpoint = combined_digest([encoder_digest, policy_digest, self.decoder.digest])
         if not refine:
             self.name = "kite-paper"
-        with torch.no_grad():
-            self._z_empty = self.encoder(torch.from_numpy(empty_patches((1,))))
-        self._z = self._z_empty
-        self._rng = np.random.default_rng(0)
+        self.loop = PolicyLoop(self.policy, self.encoder)
 
     def reset(self, seed: int) -> None:
-        self._z = self._z_empty
-        self._rng = np.random.default_rng(seed)
+        self.loop.reset(seed)
         self.decoder.reset()
 
-    @torch.no_grad()
     def intent(self, observation: dict[str, np.ndarray]) -> torch.Tensor:
         """z_t from the cloud and z_{t-1} (updates the agent's latent)."""
-        p, f = policy_input(observation, self._rng)
-        self._z = self.policy(p, f, self._z, self.encoder)
-        return self._z[0]
+        self.loop.step(observation)
+        return self.loop.z[0]
 
     def act(self, observation: dict[str, np.ndarray]) -> np.ndarray:
         z = self.intent(observation)

@@ -23,10 +23,10 @@ from torch import nn
 
 import kite_envs
 from kite_agents import checkpoints
-from kite_agents.canonical import MAX_PATCHES, PATCH_DIM, empty_patches
+from kite_agents.canonical import MAX_PATCHES, PATCH_DIM
 from kite_agents.decoder import ActionDecoder
 from kite_agents.encoder import EXTENT_SCALE, WORKSPACE_CENTRE, WORKSPACE_SCALE, normalise_patches, sort_patches
-from kite_agents.kite import policy_input
+from kite_agents.kite import PolicyLoop
 from kite_agents.models import IntentDecoder, _missing, canonical_source, load_encoder, load_policy
 from kite_envs.embodiments.base import Embodiment
 
@@ -85,19 +85,13 @@ class NoLatentAgent:
         self.flat = FlatContacts()
         self.version = f"{kite_envs.__version__}+{meta.get('kite_version', '?')}"
         self.checkpoint = checkpoints.combined_digest([encoder_digest, policy_digest, self.decoder.digest])
-        with torch.no_grad():
-            self._z_empty = self.encoder(torch.from_numpy(empty_patches((1,))))
-        self._z = self._z_empty
-        self._rng = np.random.default_rng(0)
+        self.loop = PolicyLoop(self.policy, self.encoder)  # pi's z_{t-1} input stays E's latent, as in training
 
     def reset(self, seed: int) -> None:
-        self._z = self._z_empty
-        self._rng = np.random.default_rng(seed)
+        self.loop.reset(seed)
         self.decoder.reset()
 
     @torch.no_grad()
     def act(self, observation: dict[str, np.ndarray]) -> np.ndarray:
-        p, f = policy_input(observation, self._rng)
-        patches = self.policy.patches(p, f, self._z)
-        self._z = self.encoder(patches)  # pi's own z_{t-1} input, as in training
+        patches = self.loop.step(observation)
         return self.decoder.decode(observation["qpos"], self.flat(patches)[0]).astype(np.float32)
