@@ -26,11 +26,12 @@ from kite_envs.experts.postures import hand_postures
 
 NORMAL_WEIGHT = 0.05  # m per unit of normal mismatch (|n_robot + n_object|)
 OPPOSE_WEIGHT = 0.05  # m per unit of (1 - cos) / 2 between a squeezing point's closing direction and the push
-CLEAR_RADIUS = 0.08  # m: template points of unassigned links this close (across the normal) to a poke ...
+CLEAR_RADIUS = 0.15  # m: template points of unassigned links this close (across the normal) to a poke ...
 CLEARANCE = 0.012  # m: ... must stay this far out along its normal: touch there with the chosen link only
 CLEAR_FADE = 0.01  # m: the clearance fades out over the last centimetre of the radius
 SQUEEZE_CLEARANCE = 0.005  # m: other links stay this far outside the cylinder joining a pinch's two contacts
 CLOSING_STEP = 0.05
+ROBOT_LEAD_WEIGHT = 1.0  # m per m a poke's link trails the robot's leading point along the push
 PROXIMAL_PENALTY = 0.03  # m added to the cost of points on non-distal links: contacts go to fingertips and pads first
 PAIR_SEARCH_ITERS = 8
 STICK_RADIUS = 0.03  # m: a patch this close to one of the last step's keeps that patch's link
@@ -73,7 +74,10 @@ def assignment_costs(points: np.ndarray, normals: np.ndarray, patches: np.ndarra
         for b in np.unique(body):
             on = body == b
             lead[on] = height[on].min(axis=0)
-        cost = cost + pokes[:, None] * (height - lead).T
+        # ... and how far that link's leading point trails the whole robot's: a press goes
+        # to the part of the robot that leads toward the surface (the Composite's stick,
+        # not a jaw tilted down past it with the housing 2 mm over the keys).
+        cost = cost + pokes[:, None] * (height - lead + ROBOT_LEAD_WEIGHT * (lead - height.min(axis=0))).T
     if distal is not None:
         cost = cost + PROXIMAL_PENALTY * ~np.asarray(distal, dtype=bool)[None]
     if closing is not None:
@@ -164,12 +168,21 @@ def realise(embodiment: Embodiment, q_start: np.ndarray, patches: np.ndarray, *,
     closing = closing_directions(embodiment, embodiment.clip(q_start)) if squeezed(patches).any() else None
     chosen_at_start: list[np.ndarray] = []
 
+    poke_rows = np.flatnonzero(pokes[present])  # rows among the present patches that are pokes
+
     def select(points: np.ndarray, normals: np.ndarray) -> np.ndarray:
         # Links are chosen once, at the start (with their closing directions there), and
         # kept while the solver moves them: re-choosing per iteration lets links swap.
         if not chosen_at_start:
             chosen_at_start.append(assign(points, normals, body, patches, closing, previous, distal)[present])
-        return chosen_at_start[0]
+        chosen = chosen_at_start[0].copy()
+        for r in poke_rows:
+            # A press is made by its link's leading point along the push, wherever the link
+            # turns: asking a point on the side of a fingertip left the tip itself 23 mm
+            # lower, on the next row of keys (Allegro, KeyboardPress).
+            on = np.flatnonzero(body == body[chosen[r]])
+            chosen[r] = on[int(np.argmin(points[on] @ want_n[r]))]
+        return chosen
 
     def residual(points: np.ndarray, normals: np.ndarray, chosen: np.ndarray) -> np.ndarray:
         p = points[:, chosen] - want_p
@@ -224,7 +237,8 @@ def realise(embodiment: Embodiment, q_start: np.ndarray, patches: np.ndarray, *,
         if best is not None:
             chosen_at_start.append(best[1])
     q, cost = dls_ik(embodiment, q_start, residual, select, iters=iters, prior=start, prior_weight=weights)
-    return q, cost, chosen_at_start[0]  # dls_ik has called select at least once
+    points, normals = embodiment.fk(q[None])
+    return q, cost, select(points[0], normals[0])
 
 
 def realisation_error(embodiment: Embodiment, q: np.ndarray, patches: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
