@@ -66,11 +66,15 @@ class ContactEncoder(nn.Module):
     def __init__(self, width: int = 256, intent_dim: int = INTENT_DIM) -> None:
         super().__init__()
         self.net = mlp([MAX_PATCHES * PATCH_DIM, width, width, intent_dim])
+        # A linear path beside the MLP (and one back in R) keeps positions readable to a
+        # millimetre or two: through the MLP alone R read them back to ~4 mm, coarser than
+        # a key (19 mm pitch, 4 mm gaps) allows.
+        self.skip = nn.Linear(MAX_PATCHES * PATCH_DIM, intent_dim)
 
     def forward(self, patches: torch.Tensor) -> torch.Tensor:
         ordered = sort_patches(patches)
-        rows = normalise_patches(ordered) * ordered[..., 7:8]
-        return self.net(rows.flatten(-2))
+        rows = (normalise_patches(ordered) * ordered[..., 7:8]).flatten(-2)
+        return self.net(rows) + self.skip(rows)
 
 
 class IntentReadout(nn.Module):
@@ -79,9 +83,10 @@ class IntentReadout(nn.Module):
     def __init__(self, width: int = 256, intent_dim: int = INTENT_DIM) -> None:
         super().__init__()
         self.net = mlp([intent_dim, width, width, MAX_PATCHES * PATCH_DIM])
+        self.skip = nn.Linear(intent_dim, MAX_PATCHES * PATCH_DIM)
 
     def forward(self, z: torch.Tensor) -> torch.Tensor:
-        raw = self.net(z).view(*z.shape[:-1], MAX_PATCHES, PATCH_DIM)
+        raw = (self.net(z) + self.skip(z)).view(*z.shape[:-1], MAX_PATCHES, PATCH_DIM)
         centre = raw.new_tensor(WORKSPACE_CENTRE)
         normal = nn.functional.normalize(raw[..., 3:6], dim=-1)
         return torch.cat([raw[..., :3] * WORKSPACE_SCALE + centre, normal,
@@ -91,17 +96,17 @@ class IntentReadout(nn.Module):
 _PERMUTATIONS = torch.tensor(list(itertools.permutations(range(MAX_PATCHES))))  # (K!, K)
 
 
-def set_loss(predicted: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+def set_loss(predicted: torch.Tensor, target: torch.Tensor, scale: float = SET_LOSS_SCALE) -> torch.Tensor:
     """Mean over the batch of the best-matching assignment's loss between two patch sets.
 
-    Per matched pair: squared centroid error in units of SET_LOSS_SCALE, 0.1 x squared normal error
+    Per matched pair: squared centroid error in units of ``scale`` (m), 0.1 x squared normal error
     and extent error for present target patches, and binary cross-entropy of ``present``.
     Exact over all K! assignments (K = 4: 24).
     """
     p = predicted[:, _PERMUTATIONS]  # (B, P, K, 8): slot order of each assignment
     t = target[:, None]
     present = t[..., 7]
-    centre = ((p[..., :3] - t[..., :3]) / SET_LOSS_SCALE).pow(2).sum(-1)
+    centre = ((p[..., :3] - t[..., :3]) / scale).pow(2).sum(-1)
     normal = (p[..., 3:6] - t[..., 3:6]).pow(2).sum(-1)
     extent = ((p[..., 6] - t[..., 6]) / EXTENT_SCALE).pow(2)
     prob = p[..., 7].clamp(1e-5, 1 - 1e-5)

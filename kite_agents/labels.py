@@ -8,13 +8,15 @@ source episode (``c_t``: the canonical patches of the frame's contact set):
   :data:`SQUEEZE` m *into* the object along its normals. Looking ahead keeps the motion
   going (a lift, a stroke); the inward shift makes a grasp squeeze and a press push, since
   the servos then drive the links toward points inside the surface.
-* **approaching** (no contact yet, first contact at ``j > t + LOOKAHEAD``): ``c_j`` moved
-  *out* of the object by ``min(max, STANDOFF_RATE * (j - t))``: a pre-contact pose that
-  closes in as contact nears, so links come from outside instead of sweeping through the
-  object. The standoff shrinks by :data:`STANDOFF_RATE` every frame up to the maximum
-  (8 cm): with a flat plateau the frame at which to start closing in cannot be told from
-  the cloud and z_{t-1} (measured: a policy trained with a 2 cm plateau hovered at it for
-  the whole CubePick episode).
+* **approaching** (no contact yet, first contact at ``j > t + LOOKAHEAD``): the squeezed
+  ``c_j`` moved *out* of the object by ``min(max, STANDOFF_RATE * (j - LOOKAHEAD - t))``: a
+  pre-contact pose that closes in as contact nears, so links come from outside instead of
+  sweeping through the object. The standoff shrinks by :data:`STANDOFF_RATE` every frame
+  up to the maximum (8 cm) and runs on into the squeeze without a jump, so every step of
+  the ramp is the same: with a flat plateau (a 2 cm one made the trained policy hover for
+  the whole CubePick episode), or a ramp that stopped 15 mm out and then jumped 21 mm into
+  the contact, pi's closed loop found a fixed point above the object (KeyboardPress: 3 mm
+  above the key for the whole episode).
 * **after the last contact**: the last contact set moved out by ``max`` (let go, back
   off). An episode without contacts gets empty patches.
 """
@@ -65,7 +67,7 @@ def episode_labels(patches: np.ndarray) -> np.ndarray:
         future = contact_frames[contact_frames > ahead]
         if len(future):
             j = int(future[0])
-            labels[t] = backed_off(patches[j], j - t)
+            labels[t] = backed_off(shifted(patches[j], -SQUEEZE), j - LOOKAHEAD - t)
         else:
             last = int(contact_frames[contact_frames <= ahead][-1])
             labels[t] = backed_off(patches[last], None)

@@ -30,11 +30,16 @@ class PointCloudEncoder(nn.Module):
         self.width = width
 
     def forward(self, points: torch.Tensor, features: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        pooled, _per_point, centre = self.features(points, features)
+        return pooled, centre
+
+    def features(self, points: torch.Tensor, features: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(pooled (B, width), per point (B, N, width), centroid (B, 3)); padding rows are zero."""
         centre = cloud_centroid(points, features)
         local = (points - centre[:, None]) / CLOUD_SCALE
         h = self.net(torch.cat([local, features], dim=-1))
         h = h.masked_fill(features[..., :1] == 0, 0.0)
-        return h.amax(dim=1), centre
+        return h.amax(dim=1), h, centre
 
 
 def occlude(points: torch.Tensor, features: torch.Tensor, generator: torch.Generator,

@@ -23,17 +23,34 @@ class IntentPolicy(nn.Module):
     """pi for clouds with ``num_features`` flag columns (1 + the task's parts)."""
 
     def __init__(self, num_features: int, width: int = 256, cloud_width: int = 128,
-                 intent_dim: int = INTENT_DIM) -> None:
+                 intent_dim: int = INTENT_DIM, anchored: bool = False) -> None:
         super().__init__()
         self.cloud = PointCloudEncoder(num_features, cloud_width)
         self.head = mlp([cloud_width + intent_dim, width, width, MAX_PATCHES * PATCH_DIM])
         self.num_features = num_features
+        self.anchored = anchored
+        if anchored:
+            # Per point and patch slot, a score: each centroid is the softmax-weighted mean
+            # of the cloud's points plus the head's offset, so "touch there" can point at
+            # the object itself instead of regressing coordinates from a pooled feature.
+            # (one layer over [point feature, context], split so the context's share is
+            # computed once per cloud, not once per point)
+            self.pointer_point = nn.Linear(cloud_width, 128)
+            self.pointer_context = nn.Linear(cloud_width + intent_dim, 128, bias=False)
+            self.pointer_out = nn.Linear(128, MAX_PATCHES)
 
     def patches(self, points: torch.Tensor, features: torch.Tensor, z_prev: torch.Tensor) -> torch.Tensor:
         """(B, K, 8) the patches proposed for this frame (world frame)."""
-        feature, centre = self.cloud(points, features)
+        feature, per_point, centre = self.cloud.features(points, features)
         raw = self.head(torch.cat([feature, z_prev], dim=-1)).view(-1, MAX_PATCHES, PATCH_DIM)
-        return torch.cat([centre[:, None] + OFFSET_SCALE * raw[..., :3], nn.functional.normalize(raw[..., 3:6], dim=-1),
+        anchor = centre[:, None]
+        if self.anchored:
+            context = self.pointer_context(torch.cat([feature, z_prev], dim=-1))[:, None]
+            scores = self.pointer_out(torch.relu(self.pointer_point(per_point) + context))  # (B, N, K)
+            scores = scores.masked_fill(features[..., :1] == 0, -1e9)
+            weights = scores.softmax(dim=1)
+            anchor = torch.einsum("bnk,bnd->bkd", weights, points)
+        return torch.cat([anchor + OFFSET_SCALE * raw[..., :3], nn.functional.normalize(raw[..., 3:6], dim=-1),
                           nn.functional.softplus(raw[..., 6:7]) * EXTENT_SCALE, torch.sigmoid(raw[..., 7:8])], dim=-1)
 
     def forward(self, points: torch.Tensor, features: torch.Tensor, z_prev: torch.Tensor,

@@ -181,7 +181,7 @@ def train_policy_command(args: argparse.Namespace) -> int:
     frames = train_policy.demo_frames(demos.load_or_record(task, robot, count), max_episodes=count)
     steps = args.steps if args.steps is not None else (FINETUNE_STEPS if n_target else 3000)
     result = train_policy.train(frames, encoder, steps=steps, seed=args.seed, initial=initial,
-                                lr=FINETUNE_LR if n_target else 1e-3)
+                                lr=FINETUNE_LR if n_target else 1e-3, anchored=args.head == "anchored")
     what = f"fine-tuned on {n_target} {target} demonstrations" if n_target else "trained"
     print(f"{what}: pi for {task} from {source} ({result.episodes} episodes, {result.frames} frames) "
           f"in {result.seconds:.0f} s; held out: {json.dumps(result.validation)}")
@@ -190,7 +190,7 @@ def train_policy_command(args: argparse.Namespace) -> int:
             "episodes": result.episodes, "frames": result.frames, "steps": steps, "seed": args.seed,
             "seconds": round(result.seconds, 1), "num_features": int(frames.features.shape[-1]),
             "encoder_sha256": encoder_digest, "validation": result.validation,
-            "target": target, "target_demos": n_target}
+            "target": target, "target_demos": n_target, "anchored": bool(result.policy.anchored)}
     name = checkpoints.policy_file(task, source, target, n_target)
     path = checkpoints.save(out, name, {"policy": result.policy}, meta)
     print(f"wrote {path}")
@@ -226,6 +226,9 @@ def build_parser() -> argparse.ArgumentParser:
     pol.add_argument("--demos", type=int, default=400, help=f"source episodes (at most {MAX_SOURCE_DEMOS})")
     pol.add_argument("--steps", type=int, default=None, help=f"gradient steps (default 3000; {FINETUNE_STEPS} "
                      "when fine-tuning)")
+    pol.add_argument("--head", choices=("anchored", "pooled"), default="anchored",
+                     help="anchored: patch centroids point at cloud points (default); pooled: regressed "
+                     "from the pooled cloud feature (the earlier head)")
     pol.add_argument("--target", help="few-shot: the robot whose demonstrations fine-tune the source's pi")
     pol.add_argument("--target-demos", type=int, default=0, metavar="N",
                      help="few-shot: fine-tune the shipped/user pi of --source on N --target demonstrations")

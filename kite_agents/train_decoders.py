@@ -27,6 +27,7 @@ from kite_agents.synthetic import SyntheticIntents, Triples
 from kite_envs.embodiments.base import Embodiment
 
 READOUT_WEIGHT = 0.5
+READOUT_SET_SCALE = 0.005  # m: R's centroid errors count in 5 mm units (2 cm left them at ~4 mm)
 
 
 @dataclass
@@ -90,7 +91,7 @@ def train(embodiments: list[Embodiment], *, steps: int = 4000, batch: int = 256,
                 predicted = decoder.forward_normalised(data["q_t"], z)
                 losses.append(torch.nn.functional.mse_loss(predicted, decoder.normalise(data["target"])))
                 if not frozen:
-                    readout_losses.append(set_loss(readout(z), data["patches"]))
+                    readout_losses.append(set_loss(readout(z), data["patches"], READOUT_SET_SCALE))
             loss = torch.stack(losses).mean()
             total = loss + READOUT_WEIGHT * torch.stack(readout_losses).mean() if readout_losses else loss
             optimiser.zero_grad()

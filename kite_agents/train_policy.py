@@ -67,10 +67,11 @@ class PolicyTraining:
 
 def train(frames: Frames, encoder: ContactEncoder, *, steps: int = 3000, batch: int = 128, lr: float = 1e-3,
           seed: int = 0, occlusion: float = 0.5, progress: bool = True, log_every: int = 50,
-          initial: IntentPolicy | None = None) -> PolicyTraining:
+          initial: IntentPolicy | None = None, anchored: bool = True) -> PolicyTraining:
     """Fit pi on ``frames`` (10 % of the episodes held out for the validation figures;
     none with a single episode). ``initial``: fine-tune this policy (a copy) instead of
-    starting from scratch."""
+    starting from scratch. ``anchored``: the head that points at cloud points
+    (:class:`kite_agents.policy.IntentPolicy`); a fine-tune keeps ``initial``'s head."""
     torch.manual_seed(seed)
     generator = torch.Generator().manual_seed(seed)
     encoder.requires_grad_(False)
@@ -93,7 +94,7 @@ def train(frames: Frames, encoder: ContactEncoder, *, steps: int = 3000, batch: 
             patches[..., 3:6] + 0.1 * torch.randn(patches[..., 3:6].shape, generator=generator), dim=-1)
         return torch.cat([centre, normal, patches[..., 6:]], dim=-1) * present
     z_std = z_label.std(dim=0).clamp(min=1e-3)
-    policy = IntentPolicy(frames.features.shape[-1])
+    policy = IntentPolicy(frames.features.shape[-1], anchored=initial.anchored if initial is not None else anchored)
     if initial is not None:
         policy.load_state_dict(initial.state_dict())
     optimiser = torch.optim.Adam(policy.parameters(), lr=lr)
