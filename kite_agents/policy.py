@@ -1,8 +1,9 @@
 """Intent policy pi: (object point cloud with part flags, z_{t-1}) -> z_t. No proprioception.
 
 A PointNet feature of the cloud (:mod:`kite_agents.pointnet`) and the previous intent
-go through an MLP that proposes K canonical patches (centroids as offsets from the cloud's
-centroid, so the policy is translation-equivariant in the table plane); the frozen
+go through an MLP that proposes K canonical patches (centroids as offsets from a
+softmax-weighted mean of the cloud's points with the anchored head, from the cloud's
+centroid with the pooled one; either way translation-equivariant); the frozen
 contact encoder E turns them into z_t. The policy is trained by imitation in z-space
 (:mod:`kite_agents.train_policy`); its patches are an internal layer, never an output.
 """
@@ -42,10 +43,11 @@ class IntentPolicy(nn.Module):
     def patches(self, points: torch.Tensor, features: torch.Tensor, z_prev: torch.Tensor) -> torch.Tensor:
         """(B, K, 8) the patches proposed for this frame (world frame)."""
         feature, per_point, centre = self.cloud.features(points, features)
-        raw = self.head(torch.cat([feature, z_prev], dim=-1)).view(-1, MAX_PATCHES, PATCH_DIM)
+        frame = torch.cat([feature, z_prev], dim=-1)
+        raw = self.head(frame).view(-1, MAX_PATCHES, PATCH_DIM)
         anchor = centre[:, None]
         if self.anchored:
-            context = self.pointer_context(torch.cat([feature, z_prev], dim=-1))[:, None]
+            context = self.pointer_context(frame)[:, None]
             scores = self.pointer_out(torch.relu(self.pointer_point(per_point) + context))  # (B, N, K)
             scores = scores.masked_fill(features[..., :1] == 0, -1e9)
             weights = scores.softmax(dim=1)
