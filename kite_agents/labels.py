@@ -17,6 +17,20 @@ source episode (``c_t``: the canonical patches of the frame's contact set):
   the whole CubePick episode), or a ramp that stopped 15 mm out and then jumped 21 mm into
   the contact, pi's closed loop found a fixed point above the object (KeyboardPress: 3 mm
   above the key for the whole episode).
+* **let up, not pushed**: a contact moving out along its normal (more than
+  :data:`RELEASE_SPEED` per frame: the pump head coming back up under the finger) is moved
+  ``SQUEEZE`` *out* instead of in: pushing 6 mm into a head that is being let up held it
+  40 % down, and following it exactly still held the Composite's stick on it (60 %), so
+  the stroke never completed.
+* **a grasp is approached as a grasp**: when an opposing pair (a squeeze) is made within
+  :data:`GRASP_WINDOW` frames of the first contact, the touches before the grasp is
+  complete (the squeezing frame of that window with the most patches: the neck pinch
+  and the presser on the pump head) are no intent of their own - a fingertip grazing the
+  pump head on its way to the neck, one finger on the neck a frame before the other -
+  and every frame up to it is an approach toward the whole grasp. Approached through a
+  single-finger touch, the target robot met the pinch with that finger on the neck and
+  its thumb 10 cm away, swung the hand round to oppose them and tipped the bottle; given
+  the pinch alone, it chose a pinch from which no third finger reached the pump head.
 * **after the last contact**: the last contact set moved out by ``max`` (let go, back
   off). An episode without contacts gets empty patches.
 """
@@ -31,18 +45,49 @@ from kite_agents.refine import squeezed
 LOOKAHEAD = 2  # frames (0.1 s at 20 Hz)
 SQUEEZE = 0.006  # m into the surface
 STANDOFF_MAX = 0.08  # m, for the patches of a squeeze (an opposing pair)
+HOLD_PRESS_STANDOFF_MAX = 0.03  # m, for every patch of a set that both squeezes and presses (a hold-and-press)
 POKE_STANDOFF_MAX = 0.08  # m, for the other patches (presses); kept apart so the two can be tuned apart
 STANDOFF_RATE = 0.005  # m per frame of time to contact
+RELEASE_SPEED = 0.0005  # m per frame out along the normal: a contact being let up
+MATCH_RADIUS = 0.02  # m: a patch this close to one of the frame before is the same contact
+GRASP_WINDOW = 12  # frames (0.6 s): a squeeze this soon after the first contact is what the approach aims at
 
 
 def backed_off(patches: np.ndarray, frames_to_contact: float | None) -> np.ndarray:
     """Patches (K, 8) moved out along their normals: ``min(max, STANDOFF_RATE * frames)``
-    (``None``: the maximum), the maximum being :data:`STANDOFF_MAX` for squeezed patches
-    and :data:`POKE_STANDOFF_MAX` for the others."""
-    limit = np.where(squeezed(patches), STANDOFF_MAX, POKE_STANDOFF_MAX)
+    (``None``: the maximum), the maximum being :data:`STANDOFF_MAX` for squeezed patches,
+    :data:`POKE_STANDOFF_MAX` for the others, and :data:`HOLD_PRESS_STANDOFF_MAX` for all
+    patches of a set that has both."""
+    # A hold-and-press is approached as one grasp, every patch at one standoff: a press 8 cm
+    # up over a hold 8 cm out is a pose no rigid hand-and-stick can take, and the target
+    # robot chose its fingers for that pose.
+    squeeze = squeezed(patches)
+    mixed = squeeze.any() and (~squeeze & (patches[:, 7] > 0.5)).any()
+    limit = np.where(squeeze, STANDOFF_MAX, POKE_STANDOFF_MAX)
+    if mixed:
+        limit[:] = HOLD_PRESS_STANDOFF_MAX
     distance = limit if frames_to_contact is None else np.minimum(limit, STANDOFF_RATE * frames_to_contact)
     out = patches.copy()
     out[:, :3] += out[:, 3:6] * distance[:, None] * out[:, 7:8]
+    return out
+
+
+def pushed(patches: np.ndarray, before: np.ndarray | None) -> np.ndarray:
+    """Patches (K, 8) moved :data:`SQUEEZE` into the object, except those moving out of it
+    (faster than :data:`RELEASE_SPEED` along their normal since the frame ``before``),
+    which are moved :data:`SQUEEZE` *out*: a press being let up is let up, or the
+    spring-loaded pump head never comes all the way back up under the target robot."""
+    depth = np.full(len(patches), SQUEEZE, dtype=np.float32)
+    if before is not None and (before[:, 7] > 0.5).any():
+        earlier = before[before[:, 7] > 0.5]
+        for k in np.flatnonzero(patches[:, 7] > 0.5):
+            gap = np.linalg.norm(earlier[:, :3] - patches[k, :3], axis=1)
+            if gap.min() < MATCH_RADIUS:
+                outward = float((patches[k, :3] - earlier[gap.argmin(), :3]) @ patches[k, 3:6])
+                if outward > RELEASE_SPEED:
+                    depth[k] = -SQUEEZE
+    out = patches.copy()
+    out[:, :3] -= out[:, 3:6] * depth[:, None] * out[:, 7:8]
     return out
 
 
@@ -59,10 +104,17 @@ def episode_labels(patches: np.ndarray) -> np.ndarray:
     contact_frames = np.flatnonzero(has)
     if len(contact_frames) == 0:
         return labels
+    squeezes = np.flatnonzero([squeezed(frame).any() for frame in patches])
+    grasp = squeezes[(squeezes >= contact_frames[0]) & (squeezes <= contact_frames[0] + GRASP_WINDOW)]
+    if len(grasp):  # the touches before the grasp is complete are part of its approach
+        count = patches[grasp, :, 7].sum(axis=1)
+        complete = int(grasp[int(np.argmax(count))])
+        has[contact_frames[0]:complete] = False
+        contact_frames = np.flatnonzero(has)
     for t in range(frames):
         ahead = min(t + LOOKAHEAD, frames - 1)
         if has[ahead]:
-            labels[t] = shifted(patches[ahead], -SQUEEZE)
+            labels[t] = pushed(patches[ahead], patches[ahead - 1] if ahead > 0 else None)
             continue
         future = contact_frames[contact_frames > ahead]
         if len(future):

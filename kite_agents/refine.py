@@ -14,26 +14,49 @@ distinct links. For a poke (a patch without an opposing partner: a press), templ
 points of the unassigned links near it (within :data:`CLEAR_RADIUS` across its normal)
 are kept :data:`CLEARANCE` out along the normal, so the intended link alone makes the
 contact (a fingertip presses a key, not the fingers beside it).
+
+A *hold-and-press* (a pinch and a press in one set: a bottle held by its neck while its
+pump head is pressed) is one grasp the hand's geometry must fit: a new one is searched
+over pinch pairs and turned, curled and rolled starts (:func:`realise`); the pinch may be
+made a little farther from the press than asked (:data:`HOLD_SHIFT` +-
+:data:`SLIDE_TOLERANCE`) and weighs more than the press (:data:`HOLD_WEIGHT`); the holding
+links stay on the hold's side (:data:`HOLD_REACH`) and their fingers are free of the
+press's clearance, which shrinks to :data:`HOLD_PRESS_CLEAR_RADIUS`.
 """
 
 from __future__ import annotations
 
+from typing import Callable
+
 import numpy as np
 
 from kite_envs.embodiments.base import Embodiment
-from kite_envs.experts.ik import dls_ik
+from kite_envs.experts.ik import dls_ik, place, wrist_angles, wrist_rotation
 from kite_envs.experts.postures import hand_postures
 
 NORMAL_WEIGHT = 0.05  # m per unit of normal mismatch (|n_robot + n_object|)
 OPPOSE_WEIGHT = 0.05  # m per unit of (1 - cos) / 2 between a squeezing point's closing direction and the push
 CLEAR_RADIUS = 0.15  # m: template points of unassigned links this close (across the normal) to a poke ...
+HOLD_PRESS_CLEAR_RADIUS = 0.025  # m: ... the same radius when the set also holds (a press beside a hold)
 CLEARANCE = 0.012  # m: ... must stay this far out along its normal: touch there with the chosen link only
 CLEAR_FADE = 0.01  # m: the clearance fades out over the last centimetre of the radius
 SQUEEZE_CLEARANCE = 0.005  # m: other links stay this far outside the cylinder joining a pinch's two contacts
 CLOSING_STEP = 0.05
+HOLD_SHIFT = 0.012  # m: a hold-and-press's pinch is made this much farther from the press along the surface ...
+SLIDE_TOLERANCE = 0.012  # m: ... give or take this (the hand's geometry fixes where it can press from a hold) ...
+SLIDE_WEIGHT = 0.2  # ... at this fraction of the position weight
+HOLD_REACH = 0.012  # m: the holding links reach at most this far past the asked hold toward the press
+HOLD_WEIGHT = 3.0  # a hold-and-press's pinch positions weigh this many times the press's
+PRESS_FOOTPRINT = 0.025  # m: a press is made by its link's lowest point this close across the push to the asked point
 ROBOT_LEAD_WEIGHT = 1.0  # m per m a poke's link trails the robot's leading point along the push
 PROXIMAL_PENALTY = 0.03  # m added to the cost of points on non-distal links: contacts go to fingertips and pads first
 PAIR_SEARCH_ITERS = 8
+PAIR_CURL_SHARES = (0.0, 0.5, 0.8)  # shares of the way to the grasp posture the turned starts take
+CLOSES_INTO = 0.3  # cos: a pinch's links must close this directly into the object
+PAIR_ROLL_SHARE = 0.5  # the curl share whose turned start is also tried rolled by PAIR_ROLLS
+PAIR_ROLLS = (np.pi / 2, -np.pi / 2)  # rad about the pinch axis
+PAIR_RESIDUAL_SLACK = 0.003  # m: pinch pairs this close to the best residual compete on change ...
+PAIR_GOOD_ENOUGH = 0.008  # m: ... as do all that realise the grasp this well
 STICK_RADIUS = 0.03  # m: a patch this close to one of the last step's keeps that patch's link
 CLEAR_WEIGHT = 3.0  # the clearance residual's weight relative to the contact positions  # share of the way to the grasp posture used to find closing directions
 PRIOR_WEIGHT = 0.02  # residual units (m) per unit (rad or m) of change from the start, hand joints
@@ -77,7 +100,9 @@ def assignment_costs(points: np.ndarray, normals: np.ndarray, patches: np.ndarra
         # ... and how far that link's leading point trails the whole robot's: a press goes
         # to the part of the robot that leads toward the surface (the Composite's stick,
         # not a jaw tilted down past it with the housing 2 mm over the keys).
-        cost = cost + pokes[:, None] * (height - lead + ROBOT_LEAD_WEIGHT * (lead - height.min(axis=0))).T
+        # (Not with a squeeze in the set: a hold's links sit below the press by construction.)
+        robot_lead = 0.0 if squeezed(patches).any() else ROBOT_LEAD_WEIGHT
+        cost = cost + pokes[:, None] * (height - lead + robot_lead * (lead - height.min(axis=0))).T
     if distal is not None:
         cost = cost + PROXIMAL_PENALTY * ~np.asarray(distal, dtype=bool)[None]
     if closing is not None:
@@ -133,6 +158,81 @@ def assign(points: np.ndarray, normals: np.ndarray, body: np.ndarray, patches: n
     return chosen
 
 
+def covers(previous: np.ndarray, wanted: np.ndarray) -> bool:
+    """True when every wanted centroid (k, 3) lies within :data:`STICK_RADIUS` of its own
+    one of the last step's centroids (P, 3), one to one. Both contacts of a new pinch lie
+    near the single contact that preceded it (squeezed, they are 12 mm apart on a bottle's
+    neck): that is a new pinch, not the old contact moving."""
+    if len(wanted) > len(previous):
+        return False
+    gap = np.linalg.norm(wanted[:, None] - previous[None], axis=-1)
+    for k in np.argsort(gap.min(axis=1)):
+        j = int(gap[k].argmin())
+        if gap[k, j] >= STICK_RADIUS:
+            return False
+        gap[:, j] = np.inf
+    return True
+
+
+def finger_chains(embodiment: Embodiment) -> dict[int, np.ndarray]:
+    """For each template link (MuJoCo body id), the links of its finger: it and its
+    ancestors up to, not including, the first one that also carries another finger (the
+    palm). A jaw and a stick fixed to one gripper body share no chain beyond themselves."""
+    cached = getattr(embodiment, "_finger_chains", None)
+    if cached is not None:
+        return cached
+    parent = embodiment.model.body_parentid
+    links = np.unique(embodiment.template.body_ids)
+    ancestry = {}
+    for link in links:
+        path, b = [], int(link)
+        while b > 0:
+            path.append(b)
+            b = int(parent[b])
+        ancestry[int(link)] = path
+    leaves = np.unique(embodiment.template.body_ids[embodiment.template.distal])
+    fingers_through: dict[int, int] = {}
+    for leaf in leaves:
+        for b in ancestry[int(leaf)]:
+            fingers_through[b] = fingers_through.get(b, 0) + 1
+    shared = {b for b, count in fingers_through.items() if count > 1}
+    chains = {link: np.array([b for b in path if b not in shared], dtype=np.int64) for link, path in ancestry.items()}
+    embodiment._finger_chains = chains
+    return chains
+
+
+def curled(embodiment: Embodiment, q: np.ndarray, share: float) -> np.ndarray:
+    """``q`` with the hand joints ``share`` of the way to the grasp-synergy posture."""
+    out = q.copy()
+    out[6:] += share * (hand_postures(embodiment).closed[6:] - q[6:])
+    return out
+
+
+def rolled(embodiment: Embodiment, q: np.ndarray, wanted: np.ndarray, angle: float) -> np.ndarray:
+    """``q`` with the whole hand turned by ``angle`` (rad) about the line through ``wanted``
+    (2, 3) (a pinch's axis): the wrist's orientation and position turn together."""
+    axis = (wanted[1] - wanted[0]) / max(float(np.linalg.norm(wanted[1] - wanted[0])), 1e-9)
+    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    turn = np.eye(3) + np.sin(angle) * k + (1 - np.cos(angle)) * (k @ k)
+    centre = wanted.mean(axis=0)
+    out = q.copy()
+    out[3:6] = wrist_angles(turn @ wrist_rotation(q))
+    out[:3] = centre + turn @ (q[:3] - centre)
+    return embodiment.clip(out)
+
+
+def facing(embodiment: Embodiment, q: np.ndarray, pair: np.ndarray, wanted: np.ndarray) -> np.ndarray:
+    """``q`` turned about the vertical through its wrist and moved so that template points
+    ``pair`` (2,) lie across the same horizontal direction as ``wanted`` (2, 3), their
+    midpoint on the wanted midpoint: a start from which a pinch is a local solve."""
+    points = embodiment.fk(q[None])[0][0][pair]
+    have, want = points[1, :2] - points[0, :2], wanted[1, :2] - wanted[0, :2]
+    turned = q.copy()
+    delta = np.arctan2(want[1], want[0]) - np.arctan2(have[1], have[0])
+    turned[5] += (delta + np.pi) % (2 * np.pi) - np.pi  # yaw composes last: a world-z turn, the short way
+    return embodiment.clip(place(embodiment, turned, pair, wanted.mean(axis=0)))
+
+
 def prior_weights(embodiment: Embodiment) -> np.ndarray:
     """(n,) the refinement's weights on change from its start: wrist shift, wrist turn, hand."""
     weights = np.full(embodiment.num_joints, PRIOR_WEIGHT)
@@ -149,9 +249,11 @@ def realise(embodiment: Embodiment, q_start: np.ndarray, patches: np.ndarray, *,
 
     Returns the configuration (within limits), its residual norm (m) and the template
     point chosen for each present patch (pass ``(centroids, points)`` of a step as
-    ``previous`` to the next). A pinch (two opposing patches) that ``previous`` does not
-    cover is given to the pair of distal links whose short IK solve realises it best
-    (``pair_search``). No present patch: ``q_start`` unchanged.
+    ``previous`` to the next). A set with a pinch (two opposing patches) that ``previous``
+    does not cover one to one (:func:`covers`) is given to the pair of distal links, and
+    the start (as is, or turned to face the pinch), whose short IK solve realises the whole
+    set best (``pair_search``); the solve then goes on from there. No present patch:
+    ``q_start`` unchanged.
     """
     present = patches[:, 7] > 0.5
     if not present.any():
@@ -169,6 +271,17 @@ def realise(embodiment: Embodiment, q_start: np.ndarray, patches: np.ndarray, *,
     chosen_at_start: list[np.ndarray] = []
 
     poke_rows = np.flatnonzero(pokes[present])  # rows among the present patches that are pokes
+    squeeze_rows = np.flatnonzero(~pokes[present])
+    slide = pairs[0] if len(pairs) and len(poke_rows) else None
+    # With a hold, only what is right about the press keeps clear of it: the hand that holds
+    # a bottle's neck sits below its pump head by construction (the Composite's housing
+    # beside the head, turned away by a 15 cm clearance demand).
+    clear_radius = HOLD_PRESS_CLEAR_RADIUS if len(squeeze_rows) else CLEAR_RADIUS
+    if slide is not None:  # unit tangent from the pinch toward the presses
+        toward_press = want_p[poke_rows].mean(axis=0) - want_p[list(slide)].mean(axis=0)
+        toward_press -= (toward_press @ want_n[slide[0]]) * want_n[slide[0]]
+        slide_toward = toward_press / max(float(np.linalg.norm(toward_press)), 1e-9)
+    chains = finger_chains(embodiment) if len(squeeze_rows) else {}
 
     def select(points: np.ndarray, normals: np.ndarray) -> np.ndarray:
         # Links are chosen once, at the start (with their closing directions there), and
@@ -180,23 +293,64 @@ def realise(embodiment: Embodiment, q_start: np.ndarray, patches: np.ndarray, *,
             # A press is made by its link's leading point along the push, wherever the link
             # turns: asking a point on the side of a fingertip left the tip itself 23 mm
             # lower, on the next row of keys (Allegro, KeyboardPress).
+            # The lead is taken over the press's footprint (PRESS_FOOTPRINT across the push
+            # from the asked point): a stick tilted 20 degrees leads with its far end, 7 cm
+            # from the pump head under its middle, and what presses is its lowest part over
+            # the head. (A link with no point there: its point nearest across.)
             on = np.flatnonzero(body == body[chosen[r]])
-            chosen[r] = on[int(np.argmin(points[on] @ want_n[r]))]
+            height = points[on] @ want_n[r]
+            offset = points[on] - want_p[r]
+            across = np.linalg.norm(offset - (offset @ want_n[r])[:, None] * want_n[r], axis=1)
+            over = across < PRESS_FOOTPRINT
+            chosen[r] = on[int(np.argmin(np.where(over, height, np.inf)))] if over.any() else on[int(np.argmin(across))]
         return chosen
 
     def residual(points: np.ndarray, normals: np.ndarray, chosen: np.ndarray) -> np.ndarray:
         p = points[:, chosen] - want_p
+        parts_extra: list[np.ndarray] = []
+        if slide is not None:
+            # The pinch of a hold-and-press may slide along the surface, its two contacts
+            # together: the hand's own geometry fixes where a press can be made from a hold
+            # (the Composite's stick sits a fixed distance from its jaws), and the source's
+            # hold height need not be the target's. Into the surface it stays exact.
+            # It is held a little farther from the press than the source held it: the
+            # source's fingertips held the neck at its very top, under the pump head, where a
+            # gripper's 3 cm pads closed on the head instead. It slides straight away from the
+            # press only: toward it the pinch runs onto the pressed part, sideways off the
+            # neck's centre line.
+            i, j = slide
+            inward = want_n[i][None, :]
+            along = p[:, [i, j]] - (p[:, [i, j]] @ inward.T) * inward[None]  # (B, 2, 3) tangential
+            common = along.mean(axis=1)  # (B, 3)
+            # Held HOLD_SHIFT farther from the press than asked, give or take SLIDE_TOLERANCE.
+            away = -(common @ slide_toward) - HOLD_SHIFT  # (B,) m beyond the shifted hold
+            free = -np.clip(away, -SLIDE_TOLERANCE, SLIDE_TOLERANCE)[:, None] * slide_toward[None]
+            p = p.copy()
+            p[:, [i, j]] += (HOLD_SHIFT * slide_toward)[None, None]  # measured from the shifted hold
+            p[:, [i, j]] -= ((1.0 - SLIDE_WEIGHT) * free)[:, None]
+            # ... and it weighs more than the press: a press a centimetre off still lands on
+            # the pump head; a hold a centimetre off is no hold.
+            p[:, [i, j]] *= HOLD_WEIGHT
+            # No part of the holding links reaches more than HOLD_REACH past the asked hold
+            # toward the press: the Composite's 35 mm pads, pinching the neck's top with the
+            # fingers down, closed on the pump head above it.
+            holders = np.isin(body, body[chosen[[i, j]]])
+            reach = (points[:, holders] - want_p[[i, j]].mean(axis=0)) @ slide_toward  # (B, H) m toward the press
+            parts_extra.append(CLEAR_WEIGHT * np.maximum(0.0, reach - HOLD_REACH))
         n = NORMAL_WEIGHT * (normals[:, chosen] + want_n)
         # Clearance about each poke: the other links' points CLEARANCE out. (The touching
         # links' own points are left free: demanding them no lower than the chosen point
         # left the chosen one 25 mm off its key on the Allegro hand.)
-        margin = np.where(np.isin(body, body[chosen]), -np.inf, CLEARANCE)
+        # A squeeze's fingers reach down past a press above the hold (the bottle's neck under
+        # its pump head): their whole chains are left free too, not only their contact links.
+        free_bodies = np.concatenate([body[chosen], *(chains[int(body[chosen[k]])] for k in squeeze_rows)])
+        margin = np.where(np.isin(body, free_bodies), -np.inf, CLEARANCE)
         offset = points[:, None] - poke_p[None, :, None]  # (B, P, T, 3)
         height = (offset * poke_n[None, :, None]).sum(-1)
         across = np.linalg.norm(offset - height[..., None] * poke_n[None, :, None], axis=-1)
-        near = np.clip((CLEAR_RADIUS - across) / CLEAR_FADE, 0.0, 1.0)
+        near = np.clip((clear_radius - across) / CLEAR_FADE, 0.0, 1.0)
         clear = CLEAR_WEIGHT * near * np.maximum(0.0, margin - height)
-        parts = [p.reshape(len(points), -1), n.reshape(len(points), -1), clear.reshape(len(points), -1)]
+        parts = [p.reshape(len(points), -1), n.reshape(len(points), -1), clear.reshape(len(points), -1), *parts_extra]
         if len(pairs):
             # Between the two contacts of a pinch lies the object: other links stay out of
             # the cylinder joining them (radius half their distance, plus SQUEEZE_CLEARANCE).
@@ -214,10 +368,13 @@ def realise(embodiment: Embodiment, q_start: np.ndarray, patches: np.ndarray, *,
 
     weights = prior_weights(embodiment) if prior_weight is None else prior_weight
     start = q_start.astype(np.float64)
-    covered = previous is not None and len(previous[0]) and bool(
-        (np.linalg.norm(want_p[:, None] - previous[0][None], axis=-1).min(axis=1) < STICK_RADIUS).all())
-    if pair_search and not covered and present.sum() == 2 and squeezed(patches)[present].all():
-        # A new pinch: try every ordered pair of distal links (a thumb may oppose a finger
+    # Searched only for a new pinch: a press added to (or a readout flicker around) a pinch
+    # already held keeps the pinch's links, since re-choosing them mid-grasp swings the hand.
+    covered = bool(pairs) and previous is not None and covers(previous[0], want_p[list(pairs[0])])
+    solve_from = start
+    if pair_search and not covered and len(pairs) == 1 and present.sum() == 2:
+        # A new pinch alone: every ordered pair of distal links, each from the current pose
+        # with its points chosen there; the least change wins (a thumb may oppose a finger
         # only after the wrist turns, which a nearest-point choice never considers).
         points, normals = embodiment.fk(embodiment.clip(start)[None])
         costs = assignment_costs(points[0], normals[0], patches, closing, distal, body)[present]
@@ -236,7 +393,75 @@ def realise(embodiment: Embodiment, q_start: np.ndarray, patches: np.ndarray, *,
                     best = (total, fixed)
         if best is not None:
             chosen_at_start.append(best[1])
-    q, cost = dls_ik(embodiment, q_start, residual, select, iters=iters, prior=start, prior_weight=weights)
+    elif pair_search and not covered and len(pairs):
+        # A new hold-and-press (a pinch and presses): the hand's geometry must fit them all,
+        # so every ordered pair of distal links for the pinch (the presses on the best free
+        # links) is tried from the current pose and from that pose, fingers curled some way,
+        # turned about the vertical so the pair faces across the pinch, and rolled about it:
+        # the Allegro's thumb opposes a finger under a presser only after the wrist turns,
+        # the Composite holds a neck with its jaws level and its stick above.
+        links = np.unique(body[distal])
+        pinch = pairs[0]
+        others = [k for k in range(len(want_p)) if k not in pinch]
+        ask = patches[present]
+
+        def on_pair(pair: tuple[int, int]) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+            # Each contact by the point of its link that best matches it at the current pose
+            # (turning or curling the hand brings other faces of a fingertip round).
+            def pick(points: np.ndarray, normals: np.ndarray) -> np.ndarray:
+                cost = assignment_costs(points, normals, ask, None, distal, body)
+                out = np.empty(len(ask), dtype=np.int64)
+                used = set(pair)
+                for k, link in zip(pinch, pair):
+                    out[k] = np.flatnonzero(body == link)[cost[k, body == link].argmin()]
+                for k in sorted(others, key=lambda k: cost[k].min()):
+                    free = ~np.isin(body, list(used))
+                    out[k] = np.flatnonzero(free)[cost[k, free].argmin()]
+                    used.add(int(body[out[k]]))
+                return out
+            return pick
+
+        tries: list[tuple[float, float, np.ndarray, np.ndarray, bool]] = []  # (residual, total, points, q, closes)
+        for a in links:
+            for b in links:
+                if a == b or len(others) > len(links) - 2:
+                    continue
+                pick = on_pair((int(a), int(b)))
+                starts = [start]
+                for share in PAIR_CURL_SHARES:
+                    q_curled = curled(embodiment, start, share)
+                    points, normals = embodiment.fk(embodiment.clip(q_curled)[None])
+                    q_facing = facing(embodiment, q_curled, pick(points[0], normals[0])[list(pinch)],
+                                      want_p[list(pinch)])
+                    starts.append(q_facing)
+                    if share == PAIR_ROLL_SHARE:
+                        # ... and rolled about the pinch's axis: fingers level instead of down
+                        # (the Composite holds a neck with its jaws level, the stick above).
+                        starts += [rolled(embodiment, q_facing, want_p[list(pinch)], angle) for angle in PAIR_ROLLS]
+                for q0 in starts:
+                    # Anchored at its own start: a turned start held back toward the old
+                    # pose would end between the two, realising neither.
+                    q_try, res = dls_ik(embodiment, q0, residual, pick, iters=PAIR_SEARCH_ITERS,
+                                        prior=q0, prior_weight=weights)
+                    change = weights * (q_try - start)
+                    points, normals = embodiment.fk(q_try[None])
+                    fixed = pick(points[0], normals[0])
+                    # A pinch is made by links that close into the object (jaw against jaw,
+                    # thumb against finger), not by a stick fixed to the gripper's body.
+                    closing_here = closing_directions(embodiment, q_try)[fixed[list(pinch)]]
+                    into = -(closing_here * want_n[list(pinch)]).sum(axis=1)
+                    tries.append((res, res ** 2 + float(change @ change), fixed, q_try, bool((into > CLOSES_INTO).all())))
+        if any(t[4] for t in tries):
+            tries = [t for t in tries if t[4]]
+        if tries:
+            # The least change among the choices that realise the grasp within PAIR_GOOD_ENOUGH
+            # (or within PAIR_RESIDUAL_SLACK of the best, if none does): a finger left 19 mm
+            # off the neck pushes the bottle over, and a hand turned for a millimetre less
+            # approaches a cube from an odd side.
+            bound = max(min(t[0] for t in tries) + PAIR_RESIDUAL_SLACK, PAIR_GOOD_ENOUGH)
+            _res, _total, fixed, solve_from, _closes = min((t for t in tries if t[0] <= bound), key=lambda t: t[1])
+            chosen_at_start.append(fixed)
+    q, cost = dls_ik(embodiment, solve_from, residual, select, iters=iters, prior=solve_from, prior_weight=weights)
     points, normals = embodiment.fk(q[None])
     return q, cost, select(points[0], normals[0])
 

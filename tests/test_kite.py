@@ -19,7 +19,9 @@ from kite_agents.canonical import MAX_PATCHES, canonicalize, shifted
 from kite_agents.checkpoints import CheckpointError
 from kite_agents.encoder import ContactEncoder
 from kite_agents.interface import MissingCheckpointError, make_agent
-from kite_agents.labels import POKE_STANDOFF_MAX, SQUEEZE, STANDOFF_MAX, STANDOFF_RATE, episode_labels
+from kite_agents.labels import (HOLD_PRESS_STANDOFF_MAX, POKE_STANDOFF_MAX, SQUEEZE, STANDOFF_MAX, STANDOFF_RATE,
+                               episode_labels)
+from kite_agents.refine import PRESS_FOOTPRINT, covers, finger_chains, realise
 from kite_agents.models import load_decoder, load_encoder
 from kite_agents.synthetic import SyntheticIntents
 from kite_agents.train_decoders import report
@@ -246,12 +248,83 @@ def test_no_latent_ablation_reads_back_its_contacts_and_names_its_training_comma
         make_agent("kite-nolatent", env, source="Gripper")
 
 
+def test_labels_approach_a_grasp_as_a_grasp_and_let_a_press_up():
+    """Touches just before a grasp are part of its approach (the whole grasp is what is
+    approached, from the squeeze's standoff), and a pressed part coming back up is
+    followed, not pushed."""
+    rng = np.random.default_rng(0)
+    pinch = canonicalize(*_pinch(rng, 5))
+    press = np.array([0.0, 0.0, 0.06, 0.0, 0.0, 1.0, 0.0, 1.0], dtype=np.float32)
+    frames = np.zeros((40, MAX_PATCHES, 8), dtype=np.float32)
+    frames[10:12, 0] = pinch[0]  # one pad grazes first ...
+    frames[15:] = pinch  # ... the pinch comes three frames later ...
+    frames[18:, 2] = press  # ... and the press on top of it
+    frames[30:, 2, 2] += 0.001 * np.arange(10)  # from frame 30 the pressed part rises under the finger
+    labels = episode_labels(frames)
+    for t in range(16):  # every frame before the complete grasp approaches it, all three patches
+        assert (labels[t, :, 7] > 0.5).sum() == 3, t
+        np.testing.assert_allclose(labels[t, 2, 2], 0.06 - SQUEEZE + min(HOLD_PRESS_STANDOFF_MAX, STANDOFF_RATE * (16 - t)),
+                                   atol=1e-6)
+    np.testing.assert_allclose(labels[20, 2, 2], 0.06 - SQUEEZE, atol=1e-6)  # pressed while held
+    np.testing.assert_allclose(labels[32, 2, 2], frames[34, 2, 2] + SQUEEZE, atol=1e-6)  # rising: let up, not pushed
+    np.testing.assert_allclose(labels[32, :2], shifted(pinch, -SQUEEZE)[:2], atol=1e-6)  # the hold still squeezes
+
+
+def test_a_new_hold_and_press_is_searched_for_and_a_thumb_opposes_a_finger():
+    """Both contacts of a new pinch near the one contact before it are a new pinch (not that
+    contact moving); for a neck-sized pinch with a press above it, asked of the open
+    Allegro hand, the search turns the hand so the thumb opposes a finger (the nearest
+    points are two side-by-side fingers, which left one 19 mm off the neck)."""
+    previous = np.array([[0.0, 0.0, 0.15]])
+    assert covers(previous, previous + 0.005)
+    assert not covers(previous, np.array([[0.006, 0.0, 0.15], [-0.006, 0.0, 0.15]]))
+    env = gym.make("KITE/BottlePump-AllegroHand-v0", num_points=16, camera_resolution=4)
+    emb = env.unwrapped.embodiment
+    q0 = env.reset(seed=0)[0]["qpos"].astype(np.float64)
+    env.close()
+    points, _ = emb.fk(q0[None])
+    body = np.asarray(emb.template.body_ids)
+    below = points[0, np.asarray(emb.template.distal)].mean(axis=0) - [0.0, 0.0, 0.08]
+    patches = np.zeros((MAX_PATCHES, 8), dtype=np.float32)
+    patches[0] = [*(below + [0.006, 0.0, 0.0]), 1.0, 0.0, 0.0, 0.0, 1.0]  # a 24 mm neck squeezed 6 mm
+    patches[1] = [*(below - [0.006, 0.0, 0.0]), -1.0, 0.0, 0.0, 0.0, 1.0]
+    patches[2] = [*(below + [-0.01, 0.0, 0.026]), 0.0, 0.0, 1.0, 0.0, 1.0]  # the pump head's top, 26 mm up
+    q, _cost, chosen = realise(emb, q0, patches)
+    names = {emb.model.body(int(body[i])).name for i in chosen}
+    assert "link_15.0" in names, names  # the thumb's tip
+    after, _ = emb.fk(q[None])
+    assert np.linalg.norm(after[0, chosen[:2]] - patches[:2, :3], axis=1).max() < 0.015  # 3-5 mm today
+    chains = finger_chains(emb)
+    thumb = emb.model.body("link_15.0").id
+    assert {emb.model.body(int(b)).name for b in chains[thumb]} == {"link_12.0", "link_13.0", "link_14.0", "link_15.0"}
+
+
+def test_the_composite_holds_with_its_jaws_and_presses_with_its_stick():
+    """A neck held under a pump head: the jaws pinch (the stick closes into nothing), the
+    stick presses, and the pinch is made below the head, not with 35 mm pads reaching up
+    past the asked hold (they closed on the pump head)."""
+    env = gym.make("KITE/BottlePump-Composite-v0", num_points=16, camera_resolution=4)
+    emb = env.unwrapped.embodiment
+    q0 = env.reset(seed=0)[0]["qpos"].astype(np.float64)
+    env.close()
+    body = np.asarray(emb.template.body_ids)
+    patches = np.zeros((MAX_PATCHES, 8), dtype=np.float32)
+    patches[0] = [0.006, 0.0, 0.147, 1.0, 0.0, 0.0, 0.0, 1.0]  # a 24 mm neck, squeezed 6 mm
+    patches[1] = [-0.006, 0.0, 0.147, -1.0, 0.0, 0.0, 0.0, 1.0]
+    patches[2] = [-0.01, 0.0, 0.175, 0.0, 0.0, 1.0, 0.0, 1.0]  # the head's top, 28 mm up
+    q, _cost, chosen = realise(emb, q0, patches)
+    names = [emb.model.body(int(body[i])).name for i in chosen]
+    assert sorted(names[:2]) == ["left_jaw", "right_jaw"] and names[2] == "stick", names
+    after, _ = emb.fk(q[None])
+    jaws = np.isin(body, body[chosen[:2]])
+    assert after[0, jaws, 2].max() < 0.147 + 0.012 + 0.002  # no pad reaches far up toward the head
+    assert abs(after[0, chosen[2], 2] - 0.175) < 0.012  # the stick over the head's top
+
+
 def test_a_press_is_made_by_the_leading_point_of_its_link():
     """The refinement realises a poke with the lowest point of the chosen link along the
     push, wherever the link turns: no other part of that fingertip may reach below the
     asked point (a fingertip tilted onto its side pressed the next row of keys)."""
-    from kite_agents.refine import realise
-
     for name in ("AllegroHand", "BarrettHand", "WujiHand"):
         env = gym.make(f"KITE/KeyboardPress-{name}-v0", num_points=16, camera_resolution=4)
         emb = env.unwrapped.embodiment
@@ -269,7 +342,8 @@ def test_a_press_is_made_by_the_leading_point_of_its_link():
             after, _ = emb.fk(q[None])
             link = body == body[chosen[0]]
             lowest = after[0, link, 2].min()
-            assert after[0, chosen[0], 2] == pytest.approx(lowest, abs=1e-4), name  # the point that touches first
+            over = link & (np.linalg.norm(after[0, :, :2] - asked[:2], axis=1) < PRESS_FOOTPRINT)
+            assert after[0, chosen[0], 2] == pytest.approx(after[0, over, 2].min(), abs=1e-4), name  # touches first
             assert np.linalg.norm(after[0, chosen[0]] - asked) < 0.02, name  # (other links keep clear, so not exact)
             assert lowest > asked[2] - 0.001, f"{name}: its link reaches {1000 * (asked[2] - lowest):.1f} mm below"
 

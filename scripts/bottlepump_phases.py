@@ -1,0 +1,60 @@
+"""Diagnostic: how far a BottlePump episode gets - hold, press while held, release while held.
+
+BottlePump succeeds on one complete stroke while the bottle is held (the task's docstring);
+a success rate of 0 % says nothing about which phase fails. This runs an agent on the
+evaluation seeds and prints, per episode, the first step the bottle was held, the deepest
+press while held (fraction of travel), the stroke's last state (ready / started / pressed
+/ interrupted / done) and how the episode ended; then the counts per phase.
+
+    python scripts/bottlepump_phases.py --agent oracle --target Composite --episodes 6
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import gymnasium as gym
+
+from kite_agents.interface import make_agent
+from kite_envs.seeds import EVAL_SEED_START
+
+
+def run(agent_name: str, target: str, source: str, seed: int) -> dict:
+    env = gym.make(f"KITE/BottlePump-{target}-v0")
+    agent = make_agent(agent_name, env, source=source)
+    obs, info = env.reset(seed=seed)
+    agent.reset(seed)
+    first_held, deepest, stroke, reason = None, 0.0, "ready", "time limit"
+    for step in range(env.spec.max_episode_steps or 200):
+        obs, _reward, terminated, truncated, info = env.step(agent.act(obs))
+        if info["held"]:
+            first_held = step if first_held is None else first_held
+            deepest = max(deepest, float(info["pump_press"]))
+        stroke = info["stroke"]
+        if terminated or truncated:
+            reason = "success" if info.get("is_success") else (info.get("failure") or "time limit")
+            break
+    env.close()
+    return {"seed": seed, "first_held": first_held, "deepest_press_held": deepest, "stroke": stroke, "end": reason}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--agent", default="oracle")
+    parser.add_argument("--target", default="Composite")
+    parser.add_argument("--source", default="WujiHand")
+    parser.add_argument("--episodes", type=int, default=6)
+    args = parser.parse_args()
+    rows = [run(args.agent, args.target, args.source, EVAL_SEED_START + k) for k in range(args.episodes)]
+    for r in rows:
+        print(f"seed {r['seed']}: held from step {r['first_held']}, deepest press while held "
+              f"{100 * r['deepest_press_held']:.0f} %, stroke {r['stroke']}, ended: {r['end']}")
+    held = sum(r["first_held"] is not None for r in rows)
+    pressed = sum(r["deepest_press_held"] >= 0.8 for r in rows)
+    done = sum(r["stroke"] == "done" for r in rows)
+    print(f"{args.agent} BottlePump {args.source} -> {args.target}, {len(rows)} episodes: held {held}, "
+          f"pressed >= 80 % while held {pressed}, stroke completed {done}")
+
+
+if __name__ == "__main__":
+    main()
