@@ -21,7 +21,7 @@ from kite_agents.encoder import ContactEncoder
 from kite_agents.interface import MissingCheckpointError, make_agent
 from kite_agents.labels import (HOLD_PRESS_STANDOFF_MAX, POKE_STANDOFF_MAX, SQUEEZE, STANDOFF_MAX, STANDOFF_RATE,
                                episode_labels)
-from kite_agents.refine import PRESS_FOOTPRINT, covers, finger_chains, realise
+from kite_agents.refine import HOLD_REACH, PRESS_FOOTPRINT, covers, finger_chains, realise
 from kite_agents.models import load_decoder, load_encoder
 from kite_agents.synthetic import SyntheticIntents
 from kite_agents.train_decoders import report
@@ -300,25 +300,31 @@ def test_a_new_hold_and_press_is_searched_for_and_a_thumb_opposes_a_finger():
 
 
 def test_the_composite_holds_with_its_jaws_and_presses_with_its_stick():
-    """A neck held under a pump head: the jaws pinch (the stick closes into nothing), the
-    stick presses, and the pinch is made below the head, not with 35 mm pads reaching up
-    past the asked hold (they closed on the pump head)."""
+    """A neck held under a pump head, approached from 3 cm as the labels ask and closed in
+    step by step with the last step's links kept (as the deployed decoder does): the jaws
+    pinch (the stick closes into nothing), the stick presses, and no pad reaches far up
+    past the asked hold (35 mm pads pinching the neck's top closed on the pump head)."""
     env = gym.make("KITE/BottlePump-Composite-v0", num_points=16, camera_resolution=4)
     emb = env.unwrapped.embodiment
-    q0 = env.reset(seed=0)[0]["qpos"].astype(np.float64)
+    q = env.reset(seed=0)[0]["qpos"].astype(np.float64)
     env.close()
     body = np.asarray(emb.template.body_ids)
-    patches = np.zeros((MAX_PATCHES, 8), dtype=np.float32)
-    patches[0] = [0.006, 0.0, 0.147, 1.0, 0.0, 0.0, 0.0, 1.0]  # a 24 mm neck, squeezed 6 mm
-    patches[1] = [-0.006, 0.0, 0.147, -1.0, 0.0, 0.0, 0.0, 1.0]
-    patches[2] = [-0.01, 0.0, 0.175, 0.0, 0.0, 1.0, 0.0, 1.0]  # the head's top, 28 mm up
-    q, _cost, chosen = realise(emb, q0, patches)
+    grasp = np.zeros((MAX_PATCHES, 8), dtype=np.float32)
+    grasp[0] = [0.006, 0.0, 0.147, 1.0, 0.0, 0.0, 0.0, 1.0]  # a 24 mm neck, squeezed 6 mm
+    grasp[1] = [-0.006, 0.0, 0.147, -1.0, 0.0, 0.0, 0.0, 1.0]
+    grasp[2] = [-0.01, 0.0, 0.175, 0.0, 0.0, 1.0, 0.0, 1.0]  # the head's top, 28 mm up
+    previous = None
+    for standoff in np.arange(HOLD_PRESS_STANDOFF_MAX, -1e-4, -STANDOFF_RATE):
+        patches = grasp.copy()
+        patches[:3, :3] += patches[:3, 3:6] * standoff
+        q, _cost, chosen = realise(emb, q, patches, previous=previous)
+        previous = (patches[:3, :3], chosen)
     names = [emb.model.body(int(body[i])).name for i in chosen]
     assert sorted(names[:2]) == ["left_jaw", "right_jaw"] and names[2] == "stick", names
     after, _ = emb.fk(q[None])
     jaws = np.isin(body, body[chosen[:2]])
-    assert after[0, jaws, 2].max() < 0.147 + 0.012 + 0.002  # no pad reaches far up toward the head
-    assert abs(after[0, chosen[2], 2] - 0.175) < 0.012  # the stick over the head's top
+    assert after[0, jaws, 2].max() < 0.147 + HOLD_REACH + 0.002  # 4.5 mm above the asked hold today
+    assert abs(after[0, chosen[2], 2] - 0.175) < 0.012  # the stick over the head's top (7.7 mm above today)
 
 
 def test_a_press_is_made_by_the_leading_point_of_its_link():
