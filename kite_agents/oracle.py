@@ -36,8 +36,8 @@ class OracleAgent:
         self._z: torch.Tensor | None = None
         self._step = 0
 
-    @torch.no_grad()
-    def reset(self, seed: int) -> None:
+    def source_labels(self, seed: int) -> np.ndarray:
+        """(F, K, 8) intent labels of the source expert's sandbox episode of ``seed``."""
         obs, info = self._sandbox.reset(seed=seed)
         self._expert.reset(seed)
         frames = [canonicalize(info["contact_points"], info["contact_normals"])]
@@ -46,8 +46,11 @@ class OracleAgent:
             obs, _r, terminated, truncated, info = self._sandbox.step(self._expert.act(obs))
             frames.append(canonicalize(info["contact_points"], info["contact_normals"]))
             done = terminated or truncated
-        labels = episode_labels(np.stack(frames))
-        self._z = self.encoder(torch.from_numpy(labels))
+        return episode_labels(np.stack(frames))
+
+    @torch.no_grad()
+    def reset(self, seed: int) -> None:
+        self._z = self.encoder(torch.from_numpy(self.source_labels(seed)))
         self._step = 0
         self.decoder.reset()
 

@@ -26,12 +26,13 @@ press's clearance, which shrinks to :data:`HOLD_PRESS_CLEAR_RADIUS`.
 
 from __future__ import annotations
 
+import weakref
 from typing import Callable
 
 import numpy as np
 
 from kite_envs.embodiments.base import Embodiment
-from kite_envs.experts.ik import dls_ik, place, wrist_angles, wrist_rotation
+from kite_envs.experts.ik import axis_angle, dls_ik, place, wrist_angles, wrist_rotation
 from kite_envs.experts.postures import hand_postures
 
 NORMAL_WEIGHT = 0.05  # m per unit of normal mismatch (|n_robot + n_object|)
@@ -174,11 +175,15 @@ def covers(previous: np.ndarray, wanted: np.ndarray) -> bool:
     return True
 
 
+_FINGER_CHAINS: "weakref.WeakKeyDictionary[Embodiment, dict[int, np.ndarray]]" = weakref.WeakKeyDictionary()
+
+
 def finger_chains(embodiment: Embodiment) -> dict[int, np.ndarray]:
     """For each template link (MuJoCo body id), the links of its finger: it and its
     ancestors up to, not including, the first one that also carries another finger (the
-    palm). A jaw and a stick fixed to one gripper body share no chain beyond themselves."""
-    cached = getattr(embodiment, "_finger_chains", None)
+    palm). A jaw and a stick fixed to one gripper body share no chain beyond themselves.
+    (Cached per embodiment, for as long as the embodiment lives.)"""
+    cached = _FINGER_CHAINS.get(embodiment)
     if cached is not None:
         return cached
     parent = embodiment.model.body_parentid
@@ -197,7 +202,7 @@ def finger_chains(embodiment: Embodiment) -> dict[int, np.ndarray]:
             fingers_through[b] = fingers_through.get(b, 0) + 1
     shared = {b for b, count in fingers_through.items() if count > 1}
     chains = {link: np.array([b for b in path if b not in shared], dtype=np.int64) for link, path in ancestry.items()}
-    embodiment._finger_chains = chains
+    _FINGER_CHAINS[embodiment] = chains
     return chains
 
 
@@ -211,9 +216,7 @@ def curled(embodiment: Embodiment, q: np.ndarray, share: float) -> np.ndarray:
 def rolled(embodiment: Embodiment, q: np.ndarray, wanted: np.ndarray, angle: float) -> np.ndarray:
     """``q`` with the whole hand turned by ``angle`` (rad) about the line through ``wanted``
     (2, 3) (a pinch's axis): the wrist's orientation and position turn together."""
-    axis = (wanted[1] - wanted[0]) / max(float(np.linalg.norm(wanted[1] - wanted[0])), 1e-9)
-    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
-    turn = np.eye(3) + np.sin(angle) * k + (1 - np.cos(angle)) * (k @ k)
+    turn = axis_angle(wanted[1] - wanted[0], angle)
     centre = wanted.mean(axis=0)
     out = q.copy()
     out[3:6] = wrist_angles(turn @ wrist_rotation(q))

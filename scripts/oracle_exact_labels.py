@@ -12,27 +12,11 @@ from __future__ import annotations
 import argparse
 
 import gymnasium as gym
-import numpy as np
 import torch
 
 import kite_envs
-from kite_agents.canonical import canonicalize
 from kite_agents.interface import make_agent
-from kite_agents.labels import episode_labels
 from kite_envs.seeds import EVAL_SEED_START
-
-
-def source_labels(agent, seed: int) -> np.ndarray:
-    """The intent labels of the source expert's episode of ``seed`` (as OracleAgent.reset)."""
-    obs, info = agent._sandbox.reset(seed=seed)
-    agent._expert.reset(seed)
-    frames = [canonicalize(info["contact_points"], info["contact_normals"])]
-    done = False
-    while not done:
-        obs, _r, terminated, truncated, info = agent._sandbox.step(agent._expert.act(obs))
-        frames.append(canonicalize(info["contact_points"], info["contact_normals"]))
-        done = terminated or truncated
-    return episode_labels(np.stack(frames))
 
 
 def main() -> None:
@@ -51,7 +35,7 @@ def main() -> None:
         agent.reset(seed)
         step = 0
         if args.mode == "exact":
-            labels = source_labels(agent, seed)
+            labels = agent.source_labels(seed)
             agent.decoder.readout = lambda _z: torch.from_numpy(labels[min(step, len(labels) - 1)][None])
         else:
             agent.decoder.readout = readout

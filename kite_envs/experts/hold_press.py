@@ -32,7 +32,7 @@ from typing import Any, Callable
 import numpy as np
 
 from kite_envs.embodiments.base import Embodiment
-from kite_envs.experts.ik import align, dls_ik, inside_cylinder, place, rot_z, turn, with_wrist, wrist_angles
+from kite_envs.experts.ik import align, axis_angle, dls_ik, inside_cylinder, place, rot_z, turn, with_wrist, wrist_angles
 from kite_envs.experts.plans import Waypoint
 from kite_envs.embodiments.wrist import HAND_MOUNT_QUAT
 from kite_envs.experts.postures import hand_postures
@@ -205,14 +205,8 @@ def _starts(embodiment: Embodiment) -> list[np.ndarray]:
         for side in (np.array([1.0, 0, 0]), np.array([0, -1.0, 0]), np.array([0, 1.0, 0]), np.array([0, 0, -1.0])):
             base = align(axis, side)
             for roll in (0.0, np.pi / 2, np.pi, -np.pi / 2):
-                starts.append(wrist_angles(_axis_angle(side, roll) @ base))
+                starts.append(wrist_angles(axis_angle(side, roll) @ base))
     return starts
-
-
-def _axis_angle(axis: np.ndarray, angle: float) -> np.ndarray:
-    axis = axis / np.linalg.norm(axis)
-    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
-    return np.eye(3) + np.sin(angle) * k + (1 - np.cos(angle)) * k @ k
 
 
 def _pressed(embodiment: Embodiment, links: tuple[np.ndarray, ...], shape: Shape,

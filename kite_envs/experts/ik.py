@@ -31,6 +31,13 @@ def rot_z(a: float) -> np.ndarray:
     return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
 
 
+def axis_angle(axis: np.ndarray, angle: float) -> np.ndarray:
+    """(3, 3) rotation by ``angle`` (rad) about ``axis`` (any length; Rodrigues' formula)."""
+    axis = axis / np.linalg.norm(axis)
+    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    return np.eye(3) + np.sin(angle) * k + (1 - np.cos(angle)) * k @ k
+
+
 def wrist_rotation(q: np.ndarray) -> np.ndarray:
     """(3, 3) rotation of the wrist joints ``q[3:6]`` (roll, pitch, yaw): Rz(yaw) Ry(pitch)
     Rx(roll), the order the wrist applies them in (see :mod:`kite_envs.embodiments.wrist`)."""
