@@ -44,6 +44,25 @@ def test_objects_are_placed_over_a_wide_area_with_random_yaw():
     assert np.ptp(yaw) > np.pi  # every heading, not a narrow band
 
 
+def test_the_expert_turns_the_hand_to_the_rows_at_most_a_quarter_turn():
+    # A keyboard turned by half a turn looks the same to within its row stagger, so the
+    # press goals follow the rows' direction, not the full yaw: demonstrations a learner
+    # can reproduce from what it sees.
+    env = gym.make("KITE/KeyboardPress-WujiHand-v0", **SMALL)
+    base = env.unwrapped
+    folded = 0
+    for seed in range(12):
+        _, info = env.reset(seed=seed)
+        quat = info["keyboard_quat"]
+        yaw = 2 * np.arctan2(quat[3], quat[0])
+        for goal in base.task.expert_goals(base.model, base.data):
+            assert -np.pi / 2 <= goal.yaw < np.pi / 2
+            turn = (goal.yaw - yaw + np.pi) % (2 * np.pi) - np.pi  # 0 or a half turn
+            assert min(abs(turn), np.pi - abs(turn)) < 1e-9
+        folded += abs(turn) > 1.0
+    assert 0 < folded < 12  # both halves of the yaw range occur
+
+
 def test_keyboard_is_sized_like_a_real_one():
     offsets = key_offsets()
     assert len(offsets) == ROWS * COLS == 30

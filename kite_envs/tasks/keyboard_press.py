@@ -159,10 +159,14 @@ class KeyboardPress(Task):
                           failure_reason=wrong)
 
     def expert_goals(self, model: mujoco.MjModel, data: mujoco.MjData) -> list[PressGoal]:
+        # The rows' direction, folded to [-pi/2, pi/2): turned by half a turn the keyboard
+        # looks the same to within its row stagger (under 2 mm), so a hand turned to the
+        # full yaw would follow a cue no observer can see; the press needs only the rows.
+        layout = (self._yaw + np.pi / 2) % np.pi - np.pi / 2
         goals = []
         for k in self.targets:
             top = data.xpos[self._keys[k]] + np.array([0, 0, CAP_HALF[2]])
-            goals.append(PressGoal(point=top, radius=CAP_HALF[0], travel=TRAVEL + 0.001, yaw=self._yaw, release=True))
+            goals.append(PressGoal(point=top, radius=CAP_HALF[0], travel=TRAVEL + 0.001, yaw=layout, release=True))
         return goals
 
     def object_centre(self, data: mujoco.MjData) -> np.ndarray:
