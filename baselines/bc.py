@@ -43,7 +43,7 @@ QPOS_NOISE = 0.1  # std of the noise on the standardised joint input during trai
 HORIZON = 8  # joint targets per predicted chunk
 SCORE_WEIGHT = 0.01  # weight of the proposal scores' cross-entropy
 QPOS_DROPOUT = 0.3  # share of training samples whose joint input is blanked (set to the mean)
-BC_VERSION = "5"  # 5: part centroids as inputs
+BC_VERSION = "6"  # 5: part centroids as inputs; 6: the cloud's layout direction as an input (optional)
 
 
 @dataclass
@@ -114,6 +114,32 @@ def part_offsets(points: torch.Tensor, features: torch.Tensor, centre: torch.Ten
     return torch.cat([offset, present[..., None]], dim=-1).flatten(1)
 
 
+def layout_direction(points: torch.Tensor, features: torch.Tensor, centre: torch.Tensor) -> torch.Tensor:
+    """(B, 2): the direction of the cloud's spread on the table, doubled so that it reads
+    alike for a half turn: (cos 2a, sin 2a) times the anisotropy of the points' x, y
+    second moments about ``centre`` (0 for a round or square spread, 1 for a line), with
+    a the long axis's angle from world x. A keyboard's rows run along its long axis; read
+    off directly, the direction need not be pieced together from max-pooled points."""
+    valid = features[..., 0]  # (B, N): 1 on real points, 0 on padding
+    d = (points[..., :2] - centre[:, None, :2]) * valid[..., None]
+    count = valid.sum(dim=1).clamp(min=1.0)
+    cxx, cyy = d[..., 0].pow(2).sum(1) / count, d[..., 1].pow(2).sum(1) / count
+    cxy = (d[..., 0] * d[..., 1]).sum(1) / count
+    spread = (cxx + cyy).clamp(min=1e-9)
+    return torch.stack([(cxx - cyy) / spread, 2 * cxy / spread], dim=-1)
+
+
+def part_anchor(points: torch.Tensor, features: torch.Tensor, centre: torch.Tensor) -> torch.Tensor:
+    """(B, 3): the centroid of the first flagged part's points (the next key, the pump
+    head) where any is seen, else ``centre``: the point a press is made relative to."""
+    if features.shape[-1] < 2:
+        return centre
+    flag = features[..., 1] * features[..., 0]  # (B, N)
+    count = flag.sum(dim=1, keepdim=True)
+    centroid = torch.einsum("bn,bnk->bk", flag, points) / count.clamp(min=1.0)
+    return torch.where(count > 0, centroid, centre)
+
+
 class BCPolicy(nn.Module):
     """(points (B, N, 3), features (B, N, F), qpos (B, n)) -> joint targets (B, n).
 
@@ -129,25 +155,37 @@ class BCPolicy(nn.Module):
     into neither. (A Gaussian mixture trained by likelihood did not learn the yaw at
     all: it widened its variance instead.) At run time the first target of the
     best-scored proposal is the action, re-planned every step.
+
+    ``layout=True`` adds the cloud's :func:`layout_direction` to the head's input (what
+    the wrist turns to on KeyboardPress), and ``anchor="part"`` takes the wrist's x, y
+    relative to the flagged part (:func:`part_anchor`) instead of the cloud's centre: a
+    press is made where the next key is, and the centre wanders by millimetres as the
+    hand hides one side of the object or another (checkpoints from before both load
+    without them).
     """
 
     def __init__(self, num_features: int, num_joints: int, width: int = 256, cloud_width: int = 128,
-                 modes: int = 5, horizon: int = 8) -> None:
+                 modes: int = 5, horizon: int = 8, layout: bool = False, anchor: str = "cloud") -> None:
         super().__init__()
         self.cloud = PointCloudEncoder(num_features, cloud_width)
         parts = 4 * (num_features - 1)  # per part flag: its points' centroid offset (3) and presence (1)
-        self.head = mlp([cloud_width + parts + num_joints, width, width, modes * (1 + horizon * num_joints)])
+        extra = parts + (2 if layout else 0)
+        self.head = mlp([cloud_width + extra + num_joints, width, width, modes * (1 + horizon * num_joints)])
         for name in ("q_mean", "a_mean"):
             self.register_buffer(name, torch.zeros(num_joints))
         for name in ("q_std", "a_std"):
             self.register_buffer(name, torch.ones(num_joints))
         self.num_features, self.num_joints, self.modes, self.horizon = num_features, num_joints, modes, horizon
+        if anchor not in ("cloud", "part"):
+            raise ValueError(f"anchor must be 'cloud' or 'part', got {anchor!r}")
+        self.layout, self.anchor = layout, anchor
 
     def fit_normalisation(self, points: torch.Tensor, features: torch.Tensor, qpos: torch.Tensor,
                           actions: torch.Tensor) -> None:
         """Set the standardisation from (a sample of) the training frames."""
         with torch.no_grad():
             _, centre = self.cloud(points, features)
+            centre = self._anchor(points, features, centre)
             q, a = _relative(qpos, centre, -1.0), _relative(actions, centre, -1.0)
             self.q_mean.copy_(q.mean(0)), self.q_std.copy_(q.std(0).clamp(min=1e-3))
             self.a_mean.copy_(a.mean(0)), self.a_std.copy_(a.std(0).clamp(min=1e-3))
@@ -155,18 +193,25 @@ class BCPolicy(nn.Module):
     def proposals(self, points: torch.Tensor, features: torch.Tensor, qpos: torch.Tensor,
                   noise: torch.Tensor | None = None, blank: torch.Tensor | None = None
                   ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """(scores (B, M), chunks (B, M, H, n) standardised, cloud centre (B, 3)). Training
+        """(scores (B, M), chunks (B, M, H, n) standardised, anchor (B, 3)). Training
         only: ``noise`` is added to the standardised joint input, and rows with ``blank``
         (B, 1) = 1 see the mean joint state instead."""
         feature, centre = self.cloud(points, features)
-        q = (_relative(qpos, centre, -1.0) - self.q_mean) / self.q_std
+        anchor = self._anchor(points, features, centre)
+        q = (_relative(qpos, anchor, -1.0) - self.q_mean) / self.q_std
         if noise is not None:
             q = q + noise
         if blank is not None:
             q = q * (1.0 - blank)
-        raw = self.head(torch.cat([feature, part_offsets(points, features, centre), q], dim=-1))
+        inputs = [feature, part_offsets(points, features, centre)]
+        if self.layout:
+            inputs.append(layout_direction(points, features, centre))
+        raw = self.head(torch.cat(inputs + [q], dim=-1))
         m = self.modes
-        return raw[:, :m], raw[:, m:].reshape(-1, m, self.horizon, self.num_joints), centre
+        return raw[:, :m], raw[:, m:].reshape(-1, m, self.horizon, self.num_joints), anchor
+
+    def _anchor(self, points: torch.Tensor, features: torch.Tensor, centre: torch.Tensor) -> torch.Tensor:
+        return part_anchor(points, features, centre) if self.anchor == "part" else centre
 
     def loss(self, points: torch.Tensor, features: torch.Tensor, qpos: torch.Tensor, chunk: torch.Tensor,
              noise: torch.Tensor | None = None, blank: torch.Tensor | None = None) -> torch.Tensor:
@@ -194,10 +239,12 @@ class Training:
 
 
 def train(frames: Frames, *, steps: int = 2000, batch: int = 128, lr: float = 1e-3, seed: int = 0,
-          occlusion: float = 0.5, progress: bool = True, log_every: int = 50, desc: str = "bc") -> Training:
+          occlusion: float = 0.5, layout: bool = False, anchor: str = "cloud", qpos_noise: float = QPOS_NOISE,
+          qpos_dropout: float = QPOS_DROPOUT, progress: bool = True, log_every: int = 50,
+          desc: str = "bc") -> Training:
     """Fit a :class:`BCPolicy` on ``frames`` (10 % of the episodes held out for the
     validation figure: the median absolute joint-target error, mm for the wrist's
-    translation and degrees for the rest)."""
+    translation and degrees for the rest). ``layout``, ``anchor``: see :class:`BCPolicy`."""
     torch.manual_seed(seed)
     generator = torch.Generator().manual_seed(seed)
     rng = np.random.default_rng(seed)
@@ -208,7 +255,7 @@ def train(frames: Frames, *, steps: int = 2000, batch: int = 128, lr: float = 1e
     points, features = torch.from_numpy(frames.points), torch.from_numpy(frames.features)
     qpos, actions = torch.from_numpy(frames.qpos), torch.from_numpy(frames.actions)
     n = points.shape[1]
-    policy = BCPolicy(features.shape[-1], qpos.shape[-1], horizon=HORIZON)
+    policy = BCPolicy(features.shape[-1], qpos.shape[-1], horizon=HORIZON, layout=layout, anchor=anchor)
     targets = torch.from_numpy(chunks(frames.actions, frames.episode, policy.horizon))
     sample = torch.from_numpy(rng.choice(train_idx, size=min(4096, len(train_idx)), replace=False))
     policy.fit_normalisation(points[sample], features[sample], qpos[sample], actions[sample])
@@ -222,8 +269,8 @@ def train(frames: Frames, *, steps: int = 2000, batch: int = 128, lr: float = 1e
         idx = torch.from_numpy(rng.choice(train_idx, size=batch))
         sub = torch.randint(0, n, (batch, TRAIN_POINTS), generator=generator)
         p, f = occlude(points[idx[:, None], sub], features[idx[:, None], sub], generator, probability=occlusion)
-        noise = QPOS_NOISE * torch.randn(batch, qpos.shape[-1], generator=generator)
-        blank = (torch.rand(batch, 1, generator=generator) < QPOS_DROPOUT).float()
+        noise = qpos_noise * torch.randn(batch, qpos.shape[-1], generator=generator)
+        blank = (torch.rand(batch, 1, generator=generator) < qpos_dropout).float()
         loss = policy.loss(p, f, qpos[idx], targets[idx], noise, blank)
         optimiser.zero_grad()
         loss.backward()
@@ -247,7 +294,8 @@ def train(frames: Frames, *, steps: int = 2000, batch: int = 128, lr: float = 1e
 
 def save(policy: BCPolicy, folder: Path, name: str, metadata: dict[str, Any]) -> Path:
     meta = {"bc_version": BC_VERSION, "num_features": policy.num_features, "num_joints": policy.num_joints,
-            "modes": policy.modes, "horizon": policy.horizon,
+            "modes": policy.modes, "horizon": policy.horizon, "layout": policy.layout,
+            "anchor": policy.anchor,
             **metadata}
     return checkpoints.save(folder, name, {"policy": policy}, meta)
 
@@ -263,10 +311,17 @@ def load(name: str, train_command: str, agent: str, task: str, source: str | Non
         looked = ", ".join(str(d) for d in checkpoints.search_dirs(SHIPPED_DIR))
         raise MissingCheckpointError(agent, source, task, looked, train_command)
     groups, meta, digest = checkpoints.load(path)
-    policy = BCPolicy(int(meta["num_features"]), int(meta["num_joints"]), modes=int(meta["modes"]),
-                      horizon=int(meta["horizon"]))
+    policy = policy_for(meta)
     policy.load_state_dict(groups["policy"])
     return policy.eval(), meta, digest
+
+
+def policy_for(meta: dict[str, Any]) -> BCPolicy:
+    """An untrained :class:`BCPolicy` shaped as a checkpoint's metadata says (checkpoints
+    from before the layout and anchor options have neither)."""
+    return BCPolicy(int(meta["num_features"]), int(meta["num_joints"]), modes=int(meta["modes"]),
+                    horizon=int(meta["horizon"]), layout=bool(meta.get("layout", False)),
+                    anchor=str(meta.get("anchor", "cloud")))
 
 
 class BCRunner:

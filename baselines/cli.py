@@ -37,12 +37,16 @@ def train_command(args: argparse.Namespace) -> int:
     if not 1 <= args.demos <= MAX_SOURCE_DEMOS:
         raise SystemExit(f"kite-baselines: --demos must be 1..{MAX_SOURCE_DEMOS}, got {args.demos}")
     task, source = _task(args.task), kite_envs.embodiments.load(args.source).name
+    recipe = {"layout": args.layout, "anchor": args.anchor, "qpos_noise": args.qpos_noise,
+              "qpos_dropout": args.qpos_dropout}
+    if not 0 <= args.qpos_dropout <= 1 or args.qpos_noise < 0:
+        raise SystemExit("kite-baselines: --qpos-noise must be >= 0 and --qpos-dropout within 0..1")
     meta = {"suite_version": kite_envs.__version__, "task": task, "source": source, "demos": args.demos,
-            "steps": args.steps, "seed": args.seed}
+            "steps": args.steps, "seed": args.seed, "recipe": recipe}
     if args.baseline == "joint_bc":
         from kite_baselines import joint_bc
 
-        result = joint_bc.train(task, source, demos=args.demos, steps=args.steps, seed=args.seed)
+        result = joint_bc.train(task, source, demos=args.demos, steps=args.steps, seed=args.seed, **recipe)
         name = joint_bc.checkpoint_name(task, source, args.demos)
     else:
         if not args.target:
@@ -52,7 +56,7 @@ def train_command(args: argparse.Namespace) -> int:
         module = importlib.import_module(f"kite_baselines.{args.baseline}")
         target = kite_envs.embodiments.load(args.target)
         result, retargeting = module.train(task, source, target.name, demos=args.demos, steps=args.steps,
-                                           seed=args.seed)
+                                           seed=args.seed, **recipe)
         name = module.checkpoint_name(task, source, target)
         meta.update(target=target.name, retargeting=retargeting)
     meta.update(episodes=result.episodes, frames=result.frames, seconds=round(result.seconds, 1),
@@ -80,6 +84,16 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--steps", type=int, default=2000, help="gradient steps")
     tr.add_argument("--seed", type=int, default=0)
     tr.add_argument("--out", help="checkpoint folder (default: the user folder)")
+    from kite_baselines import bc
+
+    recipe = tr.add_argument_group("BC recipe (kite_baselines.bc.train; the defaults are the CubePick recipe)")
+    recipe.add_argument("--qpos-noise", type=float, default=bc.QPOS_NOISE,
+                        help="std of the noise on the standardised joint input (default %(default)s)")
+    recipe.add_argument("--qpos-dropout", type=float, default=bc.QPOS_DROPOUT,
+                        help="share of samples whose joint input is blanked (default %(default)s)")
+    recipe.add_argument("--layout", action="store_true", help="add the cloud's layout direction to the input")
+    recipe.add_argument("--anchor", choices=("cloud", "part"), default="cloud",
+                        help="wrist x, y relative to the cloud's centre or to the flagged part (default %(default)s)")
     return parser
 
 

@@ -128,14 +128,15 @@ def checkpoint_name(task: str, source: str, target: Any) -> str:
 
 
 def train(task: str, source: str, target: str, demos: int = 100, steps: int = 2000, seed: int = 0,
-          progress: bool = True) -> tuple[bc.Training, dict[str, Any]]:
-    """Retarget, refine in simulation, and fit the target-space BC policy."""
+          progress: bool = True, **recipe: Any) -> tuple[bc.Training, dict[str, Any]]:
+    """Retarget, refine in simulation, and fit the target-space BC policy (``recipe``:
+    :func:`bc.train`'s options)."""
     frames, figures = refined_frames(task, source, target, demos, seed, progress)
     print(f"refined {figures['episodes']} episodes in {figures['seconds']:.0f} s: open-loop success "
           f"{100 * figures['raw_replay_success']:.0f} % raw -> {100 * figures['refined_replay_success']:.0f} % refined; "
           f"BC on {figures['trained_on']} episodes")
     return bc.train(frames, steps=steps, seed=seed, progress=progress,
-                    desc=f"physics_retarget {task} {source}->{target}"), figures
+                    desc=f"physics_retarget {task} {source}->{target}", **recipe), figures
 
 
 class PhysicsRetargetAgent(bc.TargetSpaceAgent):

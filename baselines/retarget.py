@@ -285,12 +285,13 @@ def checkpoint_name(task: str, source: str, target: Any) -> str:
 
 
 def train(task: str, source: str, target: str, demos: int = 400, steps: int = 2000, seed: int = 0,
-          progress: bool = True) -> tuple[bc.Training, dict[str, float]]:
-    """Retarget, replay, and fit the target-space BC policy."""
+          progress: bool = True, **recipe: Any) -> tuple[bc.Training, dict[str, float]]:
+    """Retarget, replay, and fit the target-space BC policy (``recipe``: :func:`bc.train`'s options)."""
     frames, figures = retargeted_frames(task, source, target, demos, progress)
     print(f"retargeted {figures['episodes']} episodes in {figures['seconds']:.0f} s: open-loop replay success "
           f"{100 * figures['replay_success']:.0f} %, median keypoint residual {figures['keypoint_residual_median_mm']:.1f} mm")
-    return bc.train(frames, steps=steps, seed=seed, progress=progress, desc=f"retarget {task} {source}->{target}"), figures
+    return bc.train(frames, steps=steps, seed=seed, progress=progress, desc=f"retarget {task} {source}->{target}",
+                    **recipe), figures
 
 
 class RetargetAgent(bc.TargetSpaceAgent):

@@ -29,8 +29,7 @@ def main(source: str) -> int:
         return 1
     for name in names:
         groups, meta, _ = checkpoints.load(folder / name)
-        policy = bc.BCPolicy(int(meta["num_features"]), int(meta["num_joints"]), modes=int(meta["modes"]),
-                             horizon=int(meta["horizon"]))
+        policy = bc.policy_for(meta)
         policy.load_state_dict(groups["policy"])
         path = checkpoints.save(bc.SHIPPED_DIR, name, {"policy": policy}, meta, dtype=torch.float16)
         print(f"{path} ({path.stat().st_size / 1e6:.1f} MB)")

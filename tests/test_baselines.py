@@ -122,6 +122,31 @@ def test_refinement_in_simulation_succeeds_more_often_than_raw_retargeting():
     assert raw_ok < 8 and refined_ok > raw_ok, f"refined {refined_ok}/8 vs raw {raw_ok}/8"
 
 
+def test_bc_reads_the_flagged_part_and_the_layout_from_the_cloud():
+    torch = pytest.importorskip("torch")
+    rng = np.random.default_rng(0)
+    board = np.c_[rng.uniform(-0.09, 0.09, 200), rng.uniform(-0.03, 0.03, 200), np.zeros(200)]  # long along x
+    features = np.zeros((200, 2), np.float32)
+    features[:, 0] = 1
+    features[:5, 1] = 1  # the next key
+    board[:5] = [0.05, 0.01, 0.0]
+    points = torch.tensor(board[None], dtype=torch.float32)
+    feats = torch.tensor(features[None])
+    centre = points.mean(dim=1)
+    np.testing.assert_allclose(bc.part_anchor(points, feats, centre)[0].numpy(), [0.05, 0.01, 0.0], atol=1e-6)
+    no_flag = feats.clone()
+    no_flag[..., 1] = 0
+    np.testing.assert_allclose(bc.part_anchor(points, no_flag, centre).numpy(), centre.numpy())
+    direction = bc.layout_direction(points, feats, centre)[0].numpy()
+    assert direction[0] > 0.7 and abs(direction[1]) < 0.1  # rows along x
+    for turn in (np.pi / 2, np.pi):
+        rot = torch.tensor([[np.cos(turn), -np.sin(turn), 0], [np.sin(turn), np.cos(turn), 0], [0, 0, 1]],
+                           dtype=torch.float32)
+        turned = bc.layout_direction(points @ rot.T, feats, centre @ rot.T)[0].numpy()
+        expected = [np.cos(2 * turn) * direction[0], np.cos(2 * turn) * direction[1]]
+        np.testing.assert_allclose(turned, expected, atol=1e-5)  # a half turn reads the same
+
+
 def test_in_domain_joint_bc_beats_random_on_a_short_run():
     env = gym.make("KITE/CubePick-Gripper-v0")
     results = {}
@@ -159,3 +184,12 @@ def test_missing_baseline_checkpoint_names_the_training_command():
     with pytest.raises(MissingCheckpointError, match="kite-baselines train retarget --task CubePick --source "
                                                      "Gripper --target ShadowHand"):
         make_agent("retarget", env, source="Gripper")
+
+
+def test_bc_recipe_options_are_checked_before_training():
+    from kite_baselines import cli
+
+    with pytest.raises(SystemExit, match="--qpos-dropout within 0..1"):
+        cli.main(["train", "joint_bc", "--task", "KeyboardPress", "--source", "WujiHand", "--qpos-dropout", "2"])
+    with pytest.raises(SystemExit):  # argparse: not one of the anchors
+        cli.main(["train", "joint_bc", "--task", "KeyboardPress", "--source", "WujiHand", "--anchor", "key"])
