@@ -13,8 +13,11 @@ head) relative to c beside the cloud feature (:func:`part_offsets`), standardise
 several chunks of the next 8 standardised joint targets, and a score for each, whose
 wrist x, y are again relative to c (:class:`BCPolicy`). Loss: winner-takes-all squared
 error plus the scores' cross-entropy.
+Options (``kite-baselines train --help``; stored in each checkpoint): the cloud's layout
+direction as a further input, and the wrist's x, y relative to the flagged part instead of
+c (:class:`BCPolicy`); KeyboardPress's recipe uses both (docs/baselines.md).
 Augmentation: occlusion of the cloud (as for KITE's policy); Gaussian noise on the
-standardised joint input (``QPOS_NOISE``), which keeps a cloned policy on track when its
+standardised joint input (``QPOS_NOISE`` by default), which keeps a cloned policy on track when its
 own state drifts from the demonstrations'; and the joint input blanked in a share of
 the samples (``QPOS_DROPOUT``): without it the network learns to continue the joint
 state's trend and never to read from the cloud what the trend should be (measured: the
@@ -43,7 +46,7 @@ QPOS_NOISE = 0.1  # std of the noise on the standardised joint input during trai
 HORIZON = 8  # joint targets per predicted chunk
 SCORE_WEIGHT = 0.01  # weight of the proposal scores' cross-entropy
 QPOS_DROPOUT = 0.3  # share of training samples whose joint input is blanked (set to the mean)
-BC_VERSION = "6"  # 5: part centroids as inputs; 6: the cloud's layout direction as an input (optional)
+BC_VERSION = "6"  # 5: part centroids as inputs; 6: options for the layout direction and the part anchor
 
 
 @dataclass
@@ -244,7 +247,8 @@ def train(frames: Frames, *, steps: int = 2000, batch: int = 128, lr: float = 1e
           desc: str = "bc") -> Training:
     """Fit a :class:`BCPolicy` on ``frames`` (10 % of the episodes held out for the
     validation figure: the median absolute joint-target error, mm for the wrist's
-    translation and degrees for the rest). ``layout``, ``anchor``: see :class:`BCPolicy`."""
+    translation and degrees for the rest). ``layout``, ``anchor``: see :class:`BCPolicy`;
+    ``qpos_noise``, ``qpos_dropout``: the joint-input augmentation (module docstring)."""
     torch.manual_seed(seed)
     generator = torch.Generator().manual_seed(seed)
     rng = np.random.default_rng(seed)
