@@ -425,9 +425,10 @@ def realise(embodiment: Embodiment, q_start: np.ndarray, patches: np.ndarray, *,
             return pick
 
         tries: list[tuple[float, float, np.ndarray, np.ndarray, bool]] = []  # (residual, total, points, q, closes)
-        for a in links:
+        enough_links = len(others) <= len(links) - 2  # a free link for each press beside the pinch's two
+        for a in links if enough_links else []:
             for b in links:
-                if a == b or len(others) > len(links) - 2:
+                if a == b:
                     continue
                 pick = on_pair((int(a), int(b)))
                 starts = [start]

@@ -19,9 +19,8 @@ from kite_agents.interface import make_agent
 from kite_envs.seeds import EVAL_SEED_START
 
 
-def run(agent_name: str, target: str, source: str, seed: int) -> dict:
-    env = gym.make(f"KITE/BottlePump-{target}-v0")
-    agent = make_agent(agent_name, env, source=source)
+def run(env: gym.Env, agent, seed: int) -> dict:
+    """One episode of ``agent`` in ``env`` (both made once per run, reset per seed)."""
     obs, info = env.reset(seed=seed)
     agent.reset(seed)
     first_held, deepest, stroke, reason = None, 0.0, "ready", "time limit"
@@ -34,7 +33,6 @@ def run(agent_name: str, target: str, source: str, seed: int) -> dict:
         if terminated or truncated:
             reason = "success" if info.get("is_success") else (info.get("failure") or "time limit")
             break
-    env.close()
     return {"seed": seed, "first_held": first_held, "deepest_press_held": deepest, "stroke": stroke, "end": reason}
 
 
@@ -45,7 +43,10 @@ def main() -> None:
     parser.add_argument("--source", default="WujiHand")
     parser.add_argument("--episodes", type=int, default=6)
     args = parser.parse_args()
-    rows = [run(args.agent, args.target, args.source, EVAL_SEED_START + k) for k in range(args.episodes)]
+    env = gym.make(f"KITE/BottlePump-{args.target}-v0")
+    agent = make_agent(args.agent, env, source=args.source)
+    rows = [run(env, agent, EVAL_SEED_START + k) for k in range(args.episodes)]
+    env.close()
     for r in rows:
         print(f"seed {r['seed']}: held from step {r['first_held']}, deepest press while held "
               f"{100 * r['deepest_press_held']:.0f} %, stroke {r['stroke']}, ended: {r['end']}")

@@ -123,7 +123,7 @@ def test_refinement_in_simulation_succeeds_more_often_than_raw_retargeting():
 
 
 def test_bc_reads_the_flagged_part_and_the_layout_from_the_cloud():
-    torch = pytest.importorskip("torch")
+    import torch
     rng = np.random.default_rng(0)
     board = np.c_[rng.uniform(-0.09, 0.09, 200), rng.uniform(-0.03, 0.03, 200), np.zeros(200)]  # long along x
     features = np.zeros((200, 2), np.float32)
