@@ -162,6 +162,8 @@ def train_policy_command(args: argparse.Namespace) -> int:
     from kite_agents.models import load_encoder, load_policy
     from kite_envs import demos
 
+    if not 0.0 <= args.occlusion <= 1.0:
+        raise SystemExit(f"kite-train: --occlusion is a share of the clouds, 0..1, got {args.occlusion}")
     if not 1 <= args.demos <= MAX_SOURCE_DEMOS:
         raise SystemExit(f"kite-train: --demos must be 1..{MAX_SOURCE_DEMOS} (the paper's budget), got {args.demos}")
     task = {t.lower(): t for t in kite_envs.TASKS}.get(args.task.lower())
@@ -181,7 +183,8 @@ def train_policy_command(args: argparse.Namespace) -> int:
     frames = train_policy.demo_frames(demos.load_or_record(task, robot, count), max_episodes=count)
     steps = args.steps if args.steps is not None else (FINETUNE_STEPS if n_target else 3000)
     result = train_policy.train(frames, encoder, steps=steps, seed=args.seed, initial=initial,
-                                lr=FINETUNE_LR if n_target else 1e-3, anchored=args.head == "anchored")
+                                lr=FINETUNE_LR if n_target else 1e-3, anchored=args.head == "anchored",
+                                occlusion=args.occlusion)
     what = f"fine-tuned on {n_target} {target} demonstrations" if n_target else "trained"
     print(f"{what}: pi for {task} from {source} ({result.episodes} episodes, {result.frames} frames) "
           f"in {result.seconds:.0f} s; held out: {json.dumps(result.validation)}")
@@ -190,7 +193,8 @@ def train_policy_command(args: argparse.Namespace) -> int:
             "episodes": result.episodes, "frames": result.frames, "steps": steps, "seed": args.seed,
             "seconds": round(result.seconds, 1), "num_features": int(frames.features.shape[-1]),
             "encoder_sha256": encoder_digest, "validation": result.validation,
-            "target": target, "target_demos": n_target, "anchored": bool(result.policy.anchored)}
+            "target": target, "target_demos": n_target, "anchored": bool(result.policy.anchored),
+            "occlusion": args.occlusion}
     name = checkpoints.policy_file(task, source, target, n_target)
     path = checkpoints.save(out, name, {"policy": result.policy}, meta)
     print(f"wrote {path}")
@@ -229,6 +233,9 @@ def build_parser() -> argparse.ArgumentParser:
     pol.add_argument("--head", choices=("anchored", "pooled"), default="anchored",
                      help="anchored: patch centroids point at cloud points (default); pooled: regressed "
                      "from the pooled cloud feature (the earlier head)")
+    pol.add_argument("--occlusion", type=float, default=0.5, metavar="P",
+                     help="share of training clouds with a random 2-6 cm blob of points dropped, as a link "
+                     "in the line of sight would (occlusion augmentation; 0: none; default 0.5)")
     pol.add_argument("--target", help="few-shot: the robot whose demonstrations fine-tune the source's pi")
     pol.add_argument("--target-demos", type=int, default=0, metavar="N",
                      help="few-shot: fine-tune the shipped/user pi of --source on N --target demonstrations")

@@ -40,6 +40,7 @@ rolled back to the last good one and the episode is truncated with ``info["unsta
 
 from __future__ import annotations
 
+import copy
 import math
 import os
 import warnings
@@ -56,7 +57,7 @@ from kite_envs.contacts import ContactExtractor
 from kite_envs.embodiments.base import Embodiment
 from kite_envs.scene import (CONTROL_DT, ROBOT_PREFIX, TIMESTEP, attach_robot, default_cameras, new_scene_spec,
                              stiffen_contacts)
-from kite_envs.sensing import RayCaster
+from kite_envs.sensing import PointCloud, RayCaster
 from kite_envs.tasks import Task, make_task
 
 SUBSTEPS = int(round(CONTROL_DT / TIMESTEP))
@@ -223,6 +224,18 @@ class KiteEnv(gym.Env):
     def target(self) -> np.ndarray:
         """(n,) the servo targets after rate limiting (a copy)."""
         return self._target.copy()
+
+    def point_cloud_without_robot(self, rng: np.random.Generator) -> PointCloud:
+        """The object cloud the cameras would see in the current state with the robot
+        removed from view (world frame, m; features as in the observation), resampled with
+        ``rng``. A diagnostic for occlusion studies: the simulation and the env's own cloud
+        generator are not touched, and no agent's observation contains it."""
+        shown = copy.copy(self.data)
+        far = np.array([0.0, 0.0, -100.0])  # below the floor, which rays never test
+        shown.geom_xpos[self._robot_geoms] = far
+        shown.xpos[self._robot_bodies] = far
+        shown.xipos[self._robot_bodies] = far
+        return self.caster.point_cloud(shown, rng)
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)

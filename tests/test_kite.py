@@ -228,6 +228,8 @@ def test_kite_train_refuses_bad_requests_with_reasons(capsys):
         train_cli.main(["policy", "--task", "CubePick", "--source", "Gripper", "--demos", "801"])
     with pytest.raises(SystemExit, match="unknown task"):
         train_cli.main(["policy", "--task", "Juggle", "--source", "Gripper", "--demos", "5"])
+    with pytest.raises(SystemExit, match="--occlusion is a share of the clouds, 0..1, got 1.5"):
+        train_cli.main(["policy", "--task", "CubePick", "--source", "Gripper", "--occlusion", "1.5"])
     assert train_cli.main(["decoders", "--embodiments", "NoSuchHand", "--steps", "1"]) == 2
     assert "NoSuchHand" in capsys.readouterr().err
 

@@ -99,6 +99,34 @@ def test_robot_occludes_the_object():
     assert covered < 0.8 * visible
 
 
+def test_cloud_without_the_robot_shows_what_it_covers_and_changes_nothing():
+    """The occlusion diagnostic sees the hidden part of the cube, agrees with the observed
+    cloud when the robot covers nothing, and leaves the episode as it would have run."""
+    def lowered(probe: bool):
+        env = gym.make("KITE/CubePick-Gripper-v0", num_points=64)
+        obs, _ = env.reset(seed=0)
+        u = env.unwrapped
+        clear_at_reset = u.point_cloud_without_robot(np.random.default_rng(0)).hits
+        target = u.home.copy()
+        cube = u.data.xpos[u.model.body("obj/cube").id]
+        target[:3] = [cube[0], cube[1], 0.18]  # jaws over the cube, not touching it (it stays put)
+        clear = None
+        for _ in range(30):
+            if probe:
+                clear = u.point_cloud_without_robot(np.random.default_rng(1))
+            obs, *_ = env.step(target)
+        return u, obs, clear_at_reset, clear
+
+    u, obs, clear_at_reset, clear = lowered(probe=True)
+    _, obs_plain, _, _ = lowered(probe=False)
+    np.testing.assert_array_equal(obs["point_cloud"], obs_plain["point_cloud"])
+    np.testing.assert_array_equal(obs["qpos"], obs_plain["qpos"])
+    clear = u.point_cloud_without_robot(np.random.default_rng(1))
+    assert u.cloud_hits < clear.hits  # the jaws cover part of the cube ...
+    assert clear.hits == clear_at_reset  # ... which, without them, is seen as at the start
+    assert np.isfinite(clear.points).all() and clear.points[:, 2].max() < 0.06  # the cube only, not the jaws
+
+
 def _hit_points(caster, data):
     rays, geomid, dist = caster.cast(data)
     hit = caster._is_object[geomid]
