@@ -6,10 +6,9 @@ import tempfile
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 # Known gaps of the scripted expert, kept visible: tests that need a successful expert
-# episode mark these (strictly, so the marker goes once the gap is closed). The
-# hold-and-press search finds no plan that works for the Shadow hand: its fingers press the
-# pump head about halfway.
-EXPERT_KNOWN_GAPS = {"KITE/BottlePump-ShadowHand-v0": "no verified hold-and-press plan for the Shadow hand yet"}
+# episode mark these (strictly, so the marker goes once the gap is closed). None at present
+# (BottlePump-ShadowHand was one until the hold-and-press search's planner version 3).
+EXPERT_KNOWN_GAPS: dict[str, str] = {}
 
 # KITE checkpoints: the tests use the ones shipped in the package, never a developer's own
 # (kite-train writes to $KITE_DATA_DIR/checkpoints, which is searched first).

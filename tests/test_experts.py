@@ -68,3 +68,19 @@ def test_expert_reads_the_episode_not_a_script():
         expert.reset()
         finals.append(expert._plan[-1][0][:2].copy())
     assert np.linalg.norm(finals[0] - finals[1]) > 0.005
+
+
+def test_the_hold_search_offers_its_first_round_first_and_repeats_no_candidate():
+    """The wider round of the hold-and-press search only follows the first (so robots whose
+    first round succeeds keep their plans) and adds no candidate already offered."""
+    from kite_envs.env import KiteEnv
+    from kite_envs.experts.hold_press import KEEP_FIRST, canonical_shape, hold_press_candidates, hold_press_search
+
+    env = KiteEnv("BottlePump", "Composite", num_points=16, camera_resolution=8)
+    env.reset(seed=0)
+    shape = canonical_shape(env.task.expert_goals(env.model, env.data)[0])
+    first = hold_press_candidates(env.embodiment, shape, keep=KEEP_FIRST)
+    offered = list(hold_press_search(env.embodiment, shape))
+    assert all(a is b for a, b in zip(offered, first)) and len(offered) > len(first)
+    keys = [(c.links, c.overshoot, c.squeeze.round(9).tobytes()) for c in offered]
+    assert len(set(keys)) == len(keys)

@@ -26,7 +26,7 @@ import numpy as np
 
 from kite_envs.embodiments.base import Embodiment
 from kite_envs.experts.grasp import PinchGrasp, grasp_candidates, grasp_plan, sandbox_grasp_plan
-from kite_envs.experts.hold_press import (HoldPress, canonical_shape, hold_press_candidates, hold_press_plan,
+from kite_envs.experts.hold_press import (HoldPress, canonical_shape, hold_press_plan, hold_press_search,
                                           sandbox_hold_press_plan)
 from kite_envs.experts.plans import (PLANNING_SEED, PlanningError, PlanningWarning, Waypoint, clear_plan_caches,
                                      target_at, timed, verified)
@@ -85,7 +85,7 @@ class ScriptedExpert:
             elif isinstance(goal, HoldAndPress):
                 shape = canonical_shape(goal)
                 hold = verified(env, "hold_press", shape.key(), HoldPress,
-                                lambda: hold_press_candidates(self.embodiment, shape), sandbox_hold_press_plan,
+                                lambda: hold_press_search(self.embodiment, shape), sandbox_hold_press_plan,
                                 use_disk=self.plan_cache, strict=self.strict)
                 waypoints += hold_press_plan(self.embodiment, goal, hold)
             else:

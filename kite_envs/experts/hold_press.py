@@ -19,7 +19,8 @@ part), as a rigid stick fixed to a gripper must and a hand may. The best candida
 refined into three poses - pre (holders 2 cm off the cylinder and nothing under a part of
 the object, so the hand can come straight down; presser 2.5 cm up), touch (presser 8 mm
 above the press point) and squeeze (holders 4 mm inside, so the servos grip) - ranked by the
-worst of the three, and verified in the sandbox (:func:`kite_envs.experts.plans.verified`).
+worst of the three, and verified in the sandbox (:func:`kite_envs.experts.plans.verified`);
+only if none of them succeeds there is a wider round refined (:func:`hold_press_search`).
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from functools import lru_cache
 from itertools import permutations
-from typing import Any, Callable
+from typing import Any, Callable, Iterator
 
 import numpy as np
 
@@ -57,7 +58,12 @@ SCREEN_ITERS = 12  # IK iterations of the first screening of every (assignment, 
 # the servos push the part home against what resists (its spring, the holders' friction on the
 # neck) and the part's stop takes the rest: a little for the stiff wrist, much for a finger's
 # soft servos, which must saturate at their force limit to press at all.
+# A soft hand needs the deeper aim even when it presses with the wrist: the Shadow hand's
+# finger servos (1 N*m/rad) give under the pump's spring, so its whole-hand press at 0.3
+# stalled at 45 % of the travel and reached the stop at 2.0 (sandbox, mf on the head, ff and
+# th on the neck); both slide aims are candidates, the shallower first.
 SLIDE_OVERSHOOT, FINGER_OVERSHOOT = 0.3, 2.0
+SLIDE_OVERSHOOTS = (SLIDE_OVERSHOOT, FINGER_OVERSHOOT)
 PAD_MARGIN = 0.004  # m: holder pads' centres stay this far inside the held section's ends
 PAD_DEPTH = 0.002  # m: a holder's pad = its facing points at most this farther from the axis than the nearest
 
@@ -213,11 +219,12 @@ def _pressed(embodiment: Embodiment, links: tuple[np.ndarray, ...], shape: Shape
              squeeze: np.ndarray) -> list[tuple[np.ndarray, float, float]]:
     """Pressed poses from ``squeeze``, each with its overshoot and residual: the whole hand
     lowered by the press depth, the holders sliding down the section (all a stick fixed to
-    the jaws can do); and, when some hand joints move the presser but neither holder (a
+    the jaws can do), aimed at each of :data:`SLIDE_OVERSHOOTS`; and, when some hand
+    joints move the presser but neither holder (a
     finger of its own), the presser alone flexed down onto the part, the rest kept."""
     slide = squeeze.copy()
     slide[2] -= TOUCH_LIFT + shape.travel
-    poses = [(slide, SLIDE_OVERSHOOT, 0.0)]
+    poses = [(slide, overshoot, 0.0) for overshoot in SLIDE_OVERSHOOTS]
     free = embodiment.joint_mask(links[0]) & ~embodiment.joint_mask(np.concatenate(links[1:]))
     free[:6] = False
     if free.any():
@@ -274,6 +281,22 @@ def hold_press_candidates(embodiment: Embodiment, shape: Shape, keep: int = 16) 
             candidates.append(HoldPress(pre, touch, squeeze, pressed, overshoot, tuple(int(i) for i in assignment),
                                         error))
     return tuple(sorted(candidates, key=lambda c: c.error))
+
+
+KEEP_FIRST, KEEP_WIDE = 16, 60  # starting points refined: first round, and the wider round if none of it succeeds
+
+
+def hold_press_search(embodiment: Embodiment, shape: Shape) -> Iterator[HoldPress]:
+    """Candidates for the sandbox, lazily: those of :data:`KEEP_FIRST` refined starts, then
+    - only if the sandbox wants more - the further ones of :data:`KEEP_WIDE` starts (the
+    wider screening keeps other starts of an assignment; the Shadow hand's one verified
+    hold, middle finger on the head, is among them)."""
+    first = hold_press_candidates(embodiment, shape, keep=KEEP_FIRST)
+    yield from first
+    for candidate in hold_press_candidates(embodiment, shape, keep=KEEP_WIDE):
+        if not any(candidate.links == c.links and candidate.overshoot == c.overshoot
+                   and np.array_equal(candidate.squeeze, c.squeeze) for c in first):
+            yield candidate
 
 
 def hold_press_plan(embodiment: Embodiment, goal: HoldAndPress, candidate: HoldPress) -> list[Waypoint]:

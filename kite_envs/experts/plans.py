@@ -35,7 +35,7 @@ PLANNING_SEED = 2**31 - 1  # sandbox episodes only; evaluation seeds never reach
 #: works for one placement of the object by luck is not kept).
 SANDBOX_SEEDS = tuple(PLANNING_SEED - k for k in range(5))
 #: Bump when a skill's search changes, so cached plans of older searches are not reused.
-PLANNER_VERSION = 2
+PLANNER_VERSION = 3
 #: Verified plans of the built-in robots, shipped with the package (``scripts/ship_expert_plans.py``
 #: writes them); a robot whose model changed has another fingerprint and is planned afresh.
 SHIPPED_DIR = Path(__file__).with_name("expert-plans")
