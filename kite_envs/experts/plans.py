@@ -113,7 +113,7 @@ _MODEL_FIELDS = ("body_parentid", "body_pos", "body_quat", "body_mass", "body_in
 
 _SCENE_FIELDS = ("geom_type", "geom_size", "geom_friction", "geom_solref", "geom_solimp", "geom_margin", "geom_gap",
                  "geom_priority", "body_mass", "jnt_type", "jnt_range", "jnt_stiffness", "qpos_spring",
-                 "jnt_solref", "jnt_solimp", "dof_damping", "opt.timestep", "opt.impratio")
+                 "jnt_solref", "jnt_solimp", "dof_damping", "dof_armature", "opt.timestep", "opt.impratio")
 
 
 def _digest(model: mujoco.MjModel, fields: tuple[str, ...]) -> str:

@@ -47,6 +47,10 @@ NECK_RADIUS, NECK_HALF = 0.012, 0.025
 HEAD_RADIUS, HEAD_HALF = 0.018, 0.008
 TRAVEL = 0.015  # m
 STIFFNESS, PRELOAD = 180.0, 1.5  # N/m, N
+# kg: the pump's moving mass as its joint sees it (head, piston, spring and the liquid
+# pushed). With the head's 14 g alone, the stop's soft constraint let a 100 N push take it
+# 2.0-2.8 mm past its end (kite-bench penetration, MuJoCo 4.2.0); with 0.1 kg, at most 0.4 mm.
+PUMP_ARMATURE = 0.1
 PRESSED, RELEASED = 0.8, 0.2  # fractions of travel
 HOLD_SPREAD = math.radians(120)  # the hold's contact normals must be this far apart (horizontally)
 TOUCH_GAP = 0.001  # m: a robot link this close to the body or neck touches it, for the hold
@@ -104,7 +108,7 @@ class BottlePump(Task):
         head = bottle.add_body(name=OBJ + "pump_head", pos=[0, 0, head_z])
         head.add_joint(name=OBJ + "pump_joint", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[0, 0, 1],
                        range=[-TRAVEL, 0.0], limited=mujoco.mjtLimited.mjLIMITED_TRUE, stiffness=STIFFNESS,
-                       springref=PRELOAD / STIFFNESS, damping=1.0, armature=0.001)
+                       springref=PRELOAD / STIFFNESS, damping=1.0, armature=PUMP_ARMATURE)
         white = [0.95, 0.95, 0.95, 1]
         head.add_geom(name=OBJ + "pump_head", type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[HEAD_RADIUS, HEAD_HALF, 0],
                       mass=0.01, rgba=white, **kw)
