@@ -70,10 +70,12 @@ def test_expert_episodes_keep_links_apart_and_contacts_stiff(env_id):
     assert figures["robot_object_mm"] <= 2.0 and figures["object_table_mm"] <= 2.0 and figures["limit_mm"] <= 2.0
 
 
-@pytest.mark.parametrize("env_id", ["KITE/CubePick-Gripper-v0", "KITE/KeyboardPress-Composite-v0"])
-def test_full_force_push_sinks_nothing_more_than_2_mm(env_id):
-    """The wrist pushing down with its full 100 N."""
-    figures = measure(env_id, "descend", episodes=2)
+@pytest.mark.parametrize("env_id, episodes", [("KITE/CubePick-Gripper-v0", 2), ("KITE/KeyboardPress-Composite-v0", 2),
+                                              ("KITE/BottlePump-WujiHand-v0", 5)])
+def test_full_force_push_sinks_nothing_more_than_2_mm(env_id, episodes):
+    """The wrist pushing down with its full 100 N. On the pump head, episode 5 (seed
+    10000004) took the 14 g head 2.8 mm past its stop before the pump had its moving mass."""
+    figures = measure(env_id, "descend", episodes=episodes)
     assert figures["robot_object_mm"] <= 2.0 and figures["object_table_mm"] <= 2.0 and figures["limit_mm"] <= 2.0
 
 
