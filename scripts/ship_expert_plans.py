@@ -27,7 +27,8 @@ def main() -> int:
 
     shipped = plans.SHIPPED_DIR
     work = Path(tempfile.mkdtemp(prefix="kite-plans-"))
-    os.environ["KITE_CACHE_DIR"] = str(work)  # plan afresh into an empty cache
+    os.environ["KITE_CACHE_DIR"] = str(work)  # plan afresh into an empty cache ...
+    plans.SHIPPED_DIR = work / "no-shipped-plans"  # ... without the shipped ones: every plan is written
     ids = [i for i in kite_envs.env_ids() if i.split("/")[1].split("-")[1] in kite_envs.embodiments.names()]
     for env_id in ids:
         tic = time.perf_counter()

@@ -49,8 +49,10 @@ TRAVEL = 0.015  # m
 STIFFNESS, PRELOAD = 180.0, 1.5  # N/m, N
 # kg: the pump's moving mass as its joint sees it (head, piston, spring and the liquid
 # pushed). With the head's 14 g alone, the stop's soft constraint let a 100 N push take it
-# 2.0-2.8 mm past its end (kite-bench penetration, MuJoCo 4.2.0); with 0.1 kg, at most 0.4 mm.
-PUMP_ARMATURE = 0.1
+# 2.0-2.8 mm past its end (kite-bench penetration, MuJoCo 4.2.0); with 50 g, at most 1.1 mm.
+# (0.1 kg: 0.4 mm, but the heavier head's knock at the stop broke the Barrett hand's hold
+# in 2 of 103 expert episodes.)
+PUMP_ARMATURE = 0.05
 PRESSED, RELEASED = 0.8, 0.2  # fractions of travel
 HOLD_SPREAD = math.radians(120)  # the hold's contact normals must be this far apart (horizontally)
 TOUCH_GAP = 0.001  # m: a robot link this close to the body or neck touches it, for the hold
