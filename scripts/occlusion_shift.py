@@ -10,9 +10,9 @@ from view (:meth:`kite_envs.env.KiteEnv.point_cloud_without_robot`, a diagnostic
 touches neither the simulation nor the observation). Per robot it prints
 
 - ``hidden``: the share of the object's camera hits the robot covers (mean over steps);
-- ``shift``: median distance (mm) between pi's patches on the occluded and on the
-  clear cloud of the same state (patch centroids, best matching; steps where either
-  asks for contact);
+- ``shift``: median distance (mm) from pi's patches on the clear cloud to the nearest of
+  its patches on the occluded cloud of the same state (centroids, best matching; steps
+  where pi asks for contact on the clear cloud);
 - ``same state``: the share of a target's steps at which every object body lies within
   :data:`SAME_STATE` of where it was at that step of the source episode of the same seed;
 - ``err occ`` / ``err clear``: median patch error (mm) against the intent labels of the
@@ -83,13 +83,14 @@ def run(env: gym.Env, driver, labels_of, occluded: PolicyLoop, clear: PolicyLoop
 
 def summary(steps: dict[str, list]) -> dict[str, float]:
     occ, clr, lab = (torch.stack(steps[k]) for k in ("occluded", "clear", "label"))
-    asked = (occ[:, :, 7] > 0.5).any(1) | (clr[:, :, 7] > 0.5).any(1)
+    asked = (clr[:, :, 7] > 0.5).any(1)  # steps where pi, seeing the clear cloud, asks for contact
     same = torch.as_tensor(np.array(steps["same"]))
     has_label = (lab[:, :, 7] > 0.5).any(1) & same
     # the clear cloud's patches as the reference: only slots it marks present count
     ref = clr[asked].clone()
     ref[..., 7] = (ref[..., 7] > 0.5).float()
     shift = patch_error_mm(occ[asked], ref) if asked.any() else torch.zeros(0)
+
     def median_error(patches: torch.Tensor) -> float:
         return float(patch_error_mm(patches[has_label], lab[has_label]).median()) if has_label.any() else float("nan")
 
