@@ -51,7 +51,7 @@ def object_bodies(model) -> np.ndarray:
     return np.array([b for b in range(model.nbody) if model.body(b).name.startswith("obj/")])
 
 
-def run(env: gym.Env, driver, labels_of, occluded: PolicyLoop, clear: PolicyLoop, seed: int,
+def run(env: gym.Env, driver, labels: np.ndarray, occluded: PolicyLoop, clear: PolicyLoop, seed: int,
         source_states: list[np.ndarray] | None) -> dict[str, list]:
     """One episode driven by ``driver``; per step pi's patches on both clouds, the label,
     the hidden share, the object bodies' positions and whether they are within
@@ -59,7 +59,6 @@ def run(env: gym.Env, driver, labels_of, occluded: PolicyLoop, clear: PolicyLoop
     base = env.unwrapped
     bodies = object_bodies(base.model)
     obs, _info = env.reset(seed=seed)
-    labels = labels_of(seed)
     driver.reset(seed)
     occluded.reset(seed)
     clear.reset(seed)
@@ -117,19 +116,22 @@ def main() -> None:
         policy, _meta, _digest = load_policy(task, source, encoder_digest)
         occluded, clear = PolicyLoop(policy, encoder), PolicyLoop(policy, encoder)
         robots = [source] + [target for t, _, target in GRID if t == task]
+        # per seed, from the source row: its object states and the intent labels of its episode
         source_states: dict[int, list[np.ndarray]] = {}
+        source_labels: dict[int, np.ndarray] = {}
         for robot in robots:
             env = gym.make(f"KITE/{task}-{robot}-v0")
             if robot == source:
                 driver, name = kite_envs.make_expert(env), "expert"
                 labeller = make_agent("oracle", env, source=source)  # its sandbox replays this very expert
             else:
-                driver = labeller = make_agent("oracle", env, source=source)
-                name = "oracle"
+                driver, name = make_agent("oracle", env, source=source), "oracle"
             steps: dict[str, list] = {}
             for k in range(args.episodes):
                 seed = EVAL_SEED_START + k
-                episode = run(env, driver, labeller.source_labels, occluded, clear, seed,
+                if robot == source:
+                    source_labels[seed] = labeller.source_labels(seed)
+                episode = run(env, driver, source_labels[seed], occluded, clear, seed,
                               None if robot == source else source_states[seed])
                 if robot == source:
                     source_states[seed] = episode["state"]

@@ -236,14 +236,14 @@ def _pressed(embodiment: Embodiment, links: tuple[np.ndarray, ...], shape: Shape
 
 
 @lru_cache(maxsize=None)
-def hold_press_candidates(embodiment: Embodiment, shape: Shape, keep: int = 16) -> tuple[HoldPress, ...]:
-    """Hold-and-press solutions for ``shape``, best first (see the module docstring)."""
+def _screen(embodiment: Embodiment, shape: Shape) -> tuple[list, list]:
+    """Every (assignment, start) after a brief IK solve, best first, and each assignment's
+    best :data:`PER_ASSIGNMENT`: (residual, assignment, start, q) rows. Independent of how
+    many are refined, so a wider round (:func:`hold_press_search`) reuses it."""
     postures = hand_postures(embodiment)
     clusters = postures.clusters
     hold_centre = np.array([0.0, 0.0, sum(shape.z_range) / 2])
     assignments = [(p, a, b) for p, a, b in permutations(range(len(clusters)), 3) if a < b]
-    # Screen every (assignment, start) briefly; continue the best overall and each assignment's
-    # best few (a slow starter may end best: a thumb's opposition converges later than a scissor grip).
     screened, per_assignment = [], []
     for assignment in assignments:
         links = tuple(clusters[i] for i in assignment)
@@ -258,6 +258,16 @@ def hold_press_candidates(embodiment: Embodiment, shape: Shape, keep: int = 16) 
         screened += tries
         per_assignment += tries[:PER_ASSIGNMENT]
     screened.sort(key=lambda f: f[0])
+    return screened, per_assignment
+
+
+@lru_cache(maxsize=None)
+def hold_press_candidates(embodiment: Embodiment, shape: Shape, keep: int = 16) -> tuple[HoldPress, ...]:
+    """Hold-and-press solutions for ``shape``, best first (see the module docstring)."""
+    clusters = hand_postures(embodiment).clusters
+    # Screen every (assignment, start) briefly; continue the best overall and each assignment's
+    # best few (a slow starter may end best: a thumb's opposition converges later than a scissor grip).
+    screened, per_assignment = _screen(embodiment, shape)
     chosen = {(a, k): (e, a, q) for e, a, k, q in screened[:3 * keep] + per_assignment}
     found = []
     for _, assignment, q in chosen.values():

@@ -154,6 +154,7 @@ def clear_plan_caches() -> None:
     grasp.pinch_candidates.cache_clear()
     grasp.tripod_candidates.cache_clear()
     hold_press.hold_press_candidates.cache_clear()
+    hold_press._screen.cache_clear()
 
 
 def _to_json(candidate: Any) -> dict[str, Any]:
