@@ -22,7 +22,8 @@ from kite_agents.decoder import ActionDecoder
 from kite_agents.encoder import ContactEncoder, IntentReadout
 from kite_agents.interface import MissingCheckpointError
 from kite_agents.policy import IntentPolicy
-from kite_agents.refine import realise
+from kite_agents.refine import (LIFT_DONE, LIFT_JUMP, LIFT_STEPS, across_distance, hover_waypoint, leading_point,
+                                 lift_height, lifted, pokes_only, realise)
 from kite_envs import embodiments
 from kite_envs.embodiments.base import Embodiment
 
@@ -57,6 +58,19 @@ class IntentDecoder:
     less than :data:`SWITCH_RATIO` of its residual (a far start, a new contact set). It
     remembers which links served which patches, so a moving contact keeps its link
     (:func:`kite_agents.refine.assign`); :meth:`reset` forgets them.
+
+    A press lets up before it moves on: when a set of presses only asks its press a key
+    pitch away (more than :data:`~kite_agents.refine.LIFT_JUMP` across the normal) while
+    the link that made the last press is still down on it, that link is first lifted
+    :data:`~kite_agents.refine.LIFT_HEIGHT` out along the old press's normal (at most
+    :data:`~kite_agents.refine.LIFT_STEPS` steps), then sent on: moved across at once, a
+    fingertip still in a key dragged onto its neighbour and pressed it (KeyboardPress,
+    kite Wuji -> Allegro, 8 of 12 episodes lost so). A single press asked more than that
+    across from where its link is is approached from above, through waypoints
+    (:func:`~kite_agents.refine.hover_waypoint`: 2 cm up, 2 cm on per step, lower as it
+    nears), so the link comes down onto it instead of sweeping the keys between (pi asks
+    the next key's surface as soon as it is flagged; sent there at once, the Barrett
+    hand's joint-space path brought its finger down on the key it had just let up).
     """
 
     def __init__(self, embodiment: Embodiment, decoder: ActionDecoder, readout: IntentReadout, digest: str,
@@ -64,10 +78,60 @@ class IntentDecoder:
         self.embodiment, self.decoder, self.readout, self.digest = embodiment, decoder.eval(), readout, digest
         self.refine = refine
         self._previous: tuple[np.ndarray, np.ndarray] | None = None
+        self._asked: np.ndarray | None = None  # the last step's asked patches (present rows), no lift in progress
+        self._lift: tuple[np.ndarray, int, int] | None = None  # (old press patch (8,), its link, steps so far)
 
     def reset(self) -> None:
         """Forget the last step's contact links (call at every episode start)."""
         self._previous = None
+        self._asked = None
+        self._lift = None
+
+    def route(self, q_t: np.ndarray, patches: np.ndarray) -> np.ndarray:
+        """The patches (K, 8) the refinement realises this step for the asked ``patches``:
+        as asked, or the last press let up, or a waypoint toward a press asked from afar
+        (see the class). Call once per step, in order (it keeps the last steps' asks)."""
+        present = patches[patches[:, 7] > 0.5]
+        asked = self._asked
+        if self._lift is not None:
+            anchor, link, steps = self._lift
+            returned = len(present) and across_distance(anchor[:3], present[:, :3], anchor[3:6]).min() <= LIFT_JUMP
+            if (pokes_only(patches) and not returned and steps < LIFT_STEPS
+                    and lift_height(self.embodiment, q_t, link, anchor[:3], anchor[3:6]) < LIFT_DONE):
+                self._lift = (anchor, link, steps + 1)
+                return lifted(patches, anchor)
+            self._lift = None
+            self._hand_on(present)
+            asked = None  # let up: no second lift from the same press
+        self._asked = present
+        if self._previous is None or not pokes_only(patches):
+            return patches
+        body = np.asarray(self.embodiment.template.body_ids)
+        if asked is not None and pokes_only(asked) and len(asked) == len(self._previous[1]):
+            for old, point in zip(asked, self._previous[1]):
+                if across_distance(old[:3], present[:, :3], old[3:6]).min() <= LIFT_JUMP:
+                    continue
+                link = int(body[point])
+                if lift_height(self.embodiment, q_t, link, old[:3], old[3:6]) < LIFT_DONE:
+                    self._lift = (old.copy(), link, 1)
+                    return lifted(patches, old)
+        if len(present) == 1 and len(self._previous[1]) == 1:
+            # One press, its link last step's: asked from afar, it is approached from above.
+            link = int(body[self._previous[1][0]])
+            waypoint = hover_waypoint(leading_point(self.embodiment, q_t, link, present[0, 3:6]), present[0])
+            if waypoint is not None:
+                self._hand_on(present)
+                out = patches.copy()
+                out[np.flatnonzero(patches[:, 7] > 0.5)[0], :3] = waypoint
+                return out
+        return patches
+
+    def _hand_on(self, present: np.ndarray) -> None:
+        """A single press moving on keeps the link that made the last one (the Composite's
+        stick, lifted off one key, was otherwise re-chosen as a jaw that the stick's own
+        clearance then held 11 mm above the next key)."""
+        if self._previous is not None and len(present) == 1 and len(self._previous[1]) == 1:
+            self._previous = (present[:, :3].copy(), self._previous[1])
 
     @torch.no_grad()
     def decode(self, q_t: np.ndarray, z: torch.Tensor) -> np.ndarray:
@@ -76,7 +140,7 @@ class IntentDecoder:
         q = q.astype(np.float64)
         if not self.refine:
             return self.embodiment.clip(q)
-        patches = self.readout(z.reshape(1, -1))[0].numpy()
+        patches = self.route(q_t, self.readout(z.reshape(1, -1))[0].numpy())
         from_state, state_cost, state_links = realise(self.embodiment, self.embodiment.clip(q_t), patches,
                                                       previous=self._previous)
         from_decoder, decoder_cost, decoder_links = realise(self.embodiment, q, patches, pair_search=False)

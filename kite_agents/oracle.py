@@ -3,8 +3,15 @@
 Privileged (the decoder's upper bound, the paper's Oracle Intent ablation): at reset it
 plays the whole episode of the same seed with the source robot's scripted expert in a
 sandbox env, turns that episode's contact sets into intent labels exactly as the policy's
-training does (:mod:`kite_agents.labels`), and at step t feeds E(label_t) to the target's
-decoder (with the FK refinement, as ``kite``). pi is bypassed.
+training does (:mod:`kite_agents.labels`), and at each step feeds E(label) of the next
+frame to the target's decoder (with the FK refinement, as ``kite``). pi is bypassed.
+
+The replay waits for the target at the end of each stage of a multi-stage task
+(:meth:`kite_envs.tasks.base.Task.progress`: KeyboardPress's keys): while the target has
+completed fewer stages than the source had at the next frame, the frame stays at the last
+one of the stage the target is in, and a target ahead skips to its stage's first frame.
+Replayed by the clock alone, a decoder that took longer over a key than the source's
+expert was asked for the next key before it had pressed this one.
 """
 
 from __future__ import annotations
@@ -22,6 +29,18 @@ from kite_agents.labels import episode_labels
 from kite_agents.models import load_deployment
 
 
+def replay_frame(stages: np.ndarray, frame: int, stage: int) -> int:
+    """The source frame to replay next, after ``frame`` (-1 before the first), for a target
+    that has completed ``stage`` stages; ``stages`` (F,): the source's completed stages at
+    each frame. One frame on, but kept within the frames at which the source had completed
+    as many (waiting at the last of them, or skipping to the first)."""
+    frame = min(frame + 1, len(stages) - 1)
+    same = np.flatnonzero(stages == stage)
+    if len(same):
+        frame = int(min(max(frame, same[0]), same[-1]))
+    return frame
+
+
 class OracleAgent:
     name = "oracle"
     privileged = True
@@ -33,30 +52,39 @@ class OracleAgent:
         self.checkpoint = combined_digest([parts.encoder_digest, self.decoder.digest])
         self._sandbox = gym.make(f"KITE/{self.task}-{self.source}-v0", num_points=16, camera_resolution=4)
         self._expert = kite_envs.make_expert(self._sandbox)
+        self._env = env.unwrapped
         self._z: torch.Tensor | None = None
-        self._step = 0
+        self._stages = np.zeros(1, dtype=np.int64)
+        self._frame = -1
 
     def source_labels(self, seed: int) -> np.ndarray:
         """(F, K, 8) intent labels of the source expert's sandbox episode of ``seed``."""
+        return self.source_episode(seed)[0]
+
+    def source_episode(self, seed: int) -> tuple[np.ndarray, np.ndarray]:
+        """The labels (F, K, 8) and each frame's completed stages (F,) of the source's episode."""
         obs, info = self._sandbox.reset(seed=seed)
         self._expert.reset(seed)
+        task = self._sandbox.unwrapped.task
         frames = [canonicalize(info["contact_points"], info["contact_normals"])]
+        stages = [task.progress()]
         done = False
         while not done:
             obs, _r, terminated, truncated, info = self._sandbox.step(self._expert.act(obs))
             frames.append(canonicalize(info["contact_points"], info["contact_normals"]))
+            stages.append(task.progress())
             done = terminated or truncated
-        return episode_labels(np.stack(frames))
+        return episode_labels(np.stack(frames)), np.array(stages, dtype=np.int64)
 
     @torch.no_grad()
     def reset(self, seed: int) -> None:
-        self._z = self.encoder(torch.from_numpy(self.source_labels(seed)))
-        self._step = 0
+        labels, self._stages = self.source_episode(seed)
+        self._z = self.encoder(torch.from_numpy(labels))
+        self._frame = -1
         self.decoder.reset()
 
     def act(self, observation: dict[str, np.ndarray]) -> np.ndarray:
         if self._z is None:
             raise RuntimeError("call agent.reset(seed) after env.reset before act()")
-        z = self._z[min(self._step, len(self._z) - 1)]
-        self._step += 1
-        return self.decoder.decode(observation["qpos"], z).astype(np.float32)
+        self._frame = replay_frame(self._stages, self._frame, self._env.task.progress())
+        return self.decoder.decode(observation["qpos"], self._z[self._frame]).astype(np.float32)

@@ -470,6 +470,73 @@ def realise(embodiment: Embodiment, q_start: np.ndarray, patches: np.ndarray, *,
     return q, cost, select(points[0], normals[0])
 
 
+LIFT_HEIGHT = 0.014  # m: a pressing link lifts this far out from its press point before it moves on
+LIFT_JUMP = 0.012  # m: a press asked this far across its normal from the last step's is a move to another spot
+LIFT_STEPS = 6  # control steps at most spent lifting
+LIFT_DONE = 0.010  # m: ... and it counts as lifted once its leading point is this far out
+HOVER_SLOPE = 0.5  # a press asked this far across from its link is approached this much higher (m per m) ...
+HOVER_MAX = 0.02  # m: ... up to this
+HOVER_STEP = 0.02  # m per control step across, at most, on the way to a press asked from afar
+
+
+def pokes_only(patches: np.ndarray) -> bool:
+    """True when ``patches`` (K, 8) has present patches and none of them squeezes: presses only."""
+    present = patches[:, 7] > 0.5
+    return bool(present.any()) and not bool(squeezed(patches).any())
+
+
+def lift_height(embodiment: Embodiment, q: np.ndarray, link: int, point: np.ndarray, normal: np.ndarray) -> float:
+    """How far (m) link ``link``'s leading point over ``point`` (within :data:`PRESS_FOOTPRINT`
+    across ``normal``) lies out from ``point`` along ``normal``, at configuration ``q`` (n,)."""
+    points = embodiment.fk(np.asarray(q, dtype=np.float64)[None])[0][0]
+    on = points[np.asarray(embodiment.template.body_ids) == link]
+    offset = on - point
+    height = offset @ normal
+    across = np.linalg.norm(offset - height[:, None] * normal, axis=1)
+    over = across < PRESS_FOOTPRINT
+    return float(height[over].min() if over.any() else height.min())
+
+
+def lifted(patches: np.ndarray, anchor: np.ndarray) -> np.ndarray:
+    """A set shaped like ``patches`` (K, 8) holding only ``anchor`` (8,), moved
+    :data:`LIFT_HEIGHT` out along its normal: the press being let up before the next."""
+    out = np.zeros_like(patches)
+    out[0] = anchor
+    out[0, :3] += anchor[3:6] * LIFT_HEIGHT
+    return out
+
+
+def leading_point(embodiment: Embodiment, q: np.ndarray, link: int, normal: np.ndarray) -> np.ndarray:
+    """(3,) link ``link``'s lowest template point along ``normal`` (its lead when pushing
+    against it) at configuration ``q`` (n,), world frame, m."""
+    points = embodiment.fk(np.asarray(q, dtype=np.float64)[None])[0][0]
+    on = points[np.asarray(embodiment.template.body_ids) == link]
+    return on[int(np.argmin(on @ normal))]
+
+
+def hover_waypoint(lead: np.ndarray, patch: np.ndarray) -> np.ndarray | None:
+    """Where a press ``patch`` (8,) asked far across from its link's leading point ``lead``
+    (3,) is approached through this step: above the press (out along its normal) and at
+    most :data:`HOVER_STEP` on from the link across it, :data:`HOVER_MAX` up while the
+    press is farther than that, then lower by :data:`HOVER_SLOPE` per metre to go.
+    ``None`` when the link is within :data:`LIFT_JUMP` across of the press (press as asked)."""
+    point, normal = patch[:3].astype(np.float64), patch[3:6].astype(np.float64)
+    offset = point - lead
+    across = offset - (offset @ normal) * normal
+    distance = float(np.linalg.norm(across))
+    if distance <= LIFT_JUMP:
+        return None
+    if distance > HOVER_STEP:  # on its way, high
+        return point - across + across * (HOVER_STEP / distance) + normal * HOVER_MAX
+    return point + normal * min(HOVER_MAX, HOVER_SLOPE * distance)
+
+
+def across_distance(point: np.ndarray, others: np.ndarray, normal: np.ndarray) -> np.ndarray:
+    """(P,) distances (m) from ``point`` (3,) to ``others`` (P, 3) across ``normal`` (3,)."""
+    offset = others - point
+    return np.linalg.norm(offset - (offset @ normal)[:, None] * normal, axis=1)
+
+
 def realisation_error(embodiment: Embodiment, q: np.ndarray, patches: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Per present patch: distance (mm) from its centroid to the robot's nearest template
     point at ``q`` (B, n), and the angle (deg) between the patch normal and that point's

@@ -380,3 +380,71 @@ def test_policy_patches_move_with_the_object(anchored):
         with torch.no_grad():
             c = policy.patches(moved, features, z_prev)
         torch.testing.assert_close(c, a, atol=1e-5, rtol=0)
+
+
+def test_a_press_lets_up_then_comes_down_on_the_next_key_from_above():
+    """The deployed decoder, asked for a press 4 cm across from the one its link is making,
+    first lifts that link out of the pressed spot, then brings it over the new one from
+    above: no part of the robot drops below the keys' level on the way (moved across at
+    once, a fingertip still in a key dragged onto its neighbour and pressed it). Asked for
+    the same press again, it stays down."""
+    env = gym.make("KITE/KeyboardPress-AllegroHand-v0", num_points=16, camera_resolution=4)
+    emb = env.unwrapped.embodiment
+    q = env.reset(seed=0)[0]["qpos"].astype(np.float64)
+    env.close()
+    encoder, _readout, _digest = load_encoder()
+    decoder = load_decoder(emb)
+
+    def press_at(point: np.ndarray) -> torch.Tensor:
+        patch = np.zeros((1, MAX_PATCHES, 8), dtype=np.float32)
+        patch[0, 0] = [*point, 0.0, 0.0, 1.0, 0.0, 1.0]  # press straight down
+        with torch.no_grad():
+            return encoder(torch.from_numpy(patch))[0]
+
+    def lowest(q: np.ndarray) -> np.ndarray:
+        points, _ = emb.fk(q[None])
+        return points[0][int(np.argmin(points[0, :, 2]))]
+
+    a = lowest(q) + np.array([0.0, 0.0, -0.04])
+    b = a + np.array([0.04, 0.0, 0.0])
+    for _ in range(6):  # the robot is taken to reach each step's target (kinematics only)
+        q = decoder.decode(q, press_at(a))
+    assert np.linalg.norm(lowest(q) - a) < 0.012  # pressing at a
+    held = decoder.decode(q, press_at(a))
+    assert abs(lowest(held)[2] - lowest(q)[2]) < 0.003  # the same press again: it stays down
+    q = held
+    first = decoder.decode(q, press_at(b))
+    assert lowest(first)[2] > lowest(q)[2] + 0.006  # lifted first ...
+    assert abs(lowest(first)[0] - lowest(q)[0]) < 0.01  # ... not moved across
+    q, path = first, []
+    for _ in range(12):
+        q = decoder.decode(q, press_at(b))
+        path.append(lowest(q))
+    path = np.array(path)
+    between = np.abs(path[:, 0] - b[0]) > 0.012  # not yet over b
+    assert (path[between, 2] > a[2] + 0.006).all(), path  # over the keys between: kept up
+    assert np.linalg.norm(path[-1] - b) < 0.012  # and then pressing at b
+
+
+def test_the_oracle_replay_waits_for_the_target_at_each_stage():
+    """The oracle replays the source expert's frames one per step, but holds the last frame
+    of a stage (KeyboardPress: up to the next key's press) until the target has completed
+    as many stages, and skips ahead when the target is ahead; the source's stages are its
+    keys pressed."""
+    from kite_agents.oracle import replay_frame
+
+    stages = np.array([0, 0, 0, 1, 1, 2, 2, 3])
+    frame, frames = -1, []
+    for target_stage in (0, 0, 0, 0, 0, 1, 1, 1, 2, 2, 2, 3, 3):
+        frame = replay_frame(stages, frame, target_stage)
+        frames.append(frame)
+    assert frames == [0, 1, 2, 2, 2, 3, 4, 4, 5, 6, 6, 7, 7]
+    assert replay_frame(stages, 1, 2) == 5  # a target ahead skips to its stage
+    assert replay_frame(stages, 7, 3) == 7  # the last frame stays
+
+    env = gym.make("KITE/KeyboardPress-AllegroHand-v0", num_points=16, camera_resolution=4)
+    agent = make_agent("oracle", env, source="WujiHand")
+    labels, source = agent.source_episode(10_000_000)
+    assert len(labels) == len(source)
+    assert source[0] == 0 and source[-1] == 3 and (np.diff(source) >= 0).all()
+    assert set(np.diff(source)) <= {0, 1}  # one key at a time

@@ -170,6 +170,12 @@ class Task:
         """(3,) world position (m) of the task's main object (privileged; for heuristics and floors)."""
         raise NotImplementedError
 
+    def progress(self) -> int:
+        """Stages of the episode completed so far, as of the last :meth:`evaluate` (privileged;
+        0 for a task of one stage). A replayed demonstration can wait for a slower robot
+        at each stage's end (the ``oracle`` agent)."""
+        return 0
+
 
 def reach(data: mujoco.MjData, bodies: np.ndarray, point: np.ndarray, scale: float = 0.05) -> float:
     """exp(-d / scale), d = distance (m) from ``point`` to the nearest origin of ``bodies``."""

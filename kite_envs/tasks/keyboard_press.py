@@ -171,3 +171,8 @@ class KeyboardPress(Task):
 
     def object_centre(self, data: mujoco.MjData) -> np.ndarray:
         return data.xpos[self._board].copy()
+
+    def progress(self) -> int:
+        """Target keys pressed so far (the last may still be down): a stage ends with its
+        key's press, so a replay waiting at a stage's end waits pressing, not letting up."""
+        return self._next
