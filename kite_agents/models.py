@@ -23,7 +23,7 @@ from kite_agents.encoder import ContactEncoder, IntentReadout
 from kite_agents.interface import MissingCheckpointError
 from kite_agents.policy import IntentPolicy
 from kite_agents.refine import (LIFT_DONE, LIFT_JUMP, LIFT_STEPS, across_distance, hover_waypoint, leading_point,
-                                 lift_height, lifted, pokes_only, realise)
+                                 lift_height, lifted, pokes_only, realise, PRESS_DEEPER)
 from kite_envs import embodiments
 from kite_envs.embodiments.base import Embodiment
 
@@ -70,7 +70,11 @@ class IntentDecoder:
     (:func:`~kite_agents.refine.hover_waypoint`: 2 cm up, 2 cm on per step, lower as it
     nears), so the link comes down onto it instead of sweeping the keys between (pi asks
     the next key's surface as soon as it is flagged; sent there at once, the Barrett
-    hand's joint-space path brought its finger down on the key it had just let up).
+    hand's joint-space path brought its finger down on the key it had just let up). Once
+    the link is over it, a single press is asked :data:`~kite_agents.refine.PRESS_DEEPER`
+    farther in than pi asks: pi's asks sit 1-4 mm into the key (its labels 6 mm), and the
+    Barrett hand's broad fingertip rested on keys at 12-28 % of their travel until the
+    episode's end.
     """
 
     def __init__(self, embodiment: Embodiment, decoder: ActionDecoder, readout: IntentReadout, digest: str,
@@ -119,11 +123,14 @@ class IntentDecoder:
             # One press, its link last step's: asked from afar, it is approached from above.
             link = int(body[self._previous[1][0]])
             waypoint = hover_waypoint(leading_point(self.embodiment, q_t, link, present[0, 3:6]), present[0])
+            out = patches.copy()
+            k = np.flatnonzero(patches[:, 7] > 0.5)[0]
             if waypoint is not None:
                 self._hand_on(present)
-                out = patches.copy()
-                out[np.flatnonzero(patches[:, 7] > 0.5)[0], :3] = waypoint
-                return out
+                out[k, :3] = waypoint
+            else:
+                out[k, :3] -= out[k, 3:6] * PRESS_DEEPER
+            return out
         return patches
 
     def _hand_on(self, present: np.ndarray) -> None:

@@ -22,6 +22,12 @@ made a little farther from the press than asked (:data:`HOLD_SHIFT` +-
 :data:`SLIDE_TOLERANCE`) and weighs more than the press (:data:`HOLD_WEIGHT`); the holding
 links stay on the hold's side (:data:`HOLD_REACH`) and their fingers are free of the
 press's clearance, which shrinks to :data:`HOLD_PRESS_CLEAR_RADIUS`.
+
+Between presses (sets of presses only), the deployed decoder routes the asked press
+(:meth:`kite_agents.models.IntentDecoder.route`, with :func:`lifted`, :func:`hover_waypoint`
+and the ``LIFT_*``, ``HOVER_*`` and :data:`PRESS_DEEPER` constants): the last press is let up
+before the link moves on, a press asked from afar is approached from above, and a press
+the link is over is asked a little deeper.
 """
 
 from __future__ import annotations
@@ -63,6 +69,16 @@ CLEAR_WEIGHT = 3.0  # the clearance residual's weight relative to the contact po
 PRIOR_WEIGHT = 0.02  # residual units (m) per unit (rad or m) of change from the start, hand joints
 WRIST_TURN_WEIGHT = 0.1  # the same for the wrist's three rotations: turn the hand only when fingers cannot reach
 WRIST_SHIFT_WEIGHT = 0.0  # wrist translation is free
+
+# A press's path between presses (used by the deployed decoder, kite_agents.models.IntentDecoder.route)
+LIFT_HEIGHT = 0.014  # m: a pressing link lifts this far out from its press point before it moves on
+LIFT_JUMP = 0.012  # m: a press asked this far across its normal from the last step's is a move to another spot
+LIFT_STEPS = 6  # control steps at most spent lifting
+LIFT_DONE = 0.010  # m: ... and it counts as lifted once its leading point is this far out
+HOVER_SLOPE = 0.5  # a press asked this far across from its link is approached this much higher (m per m) ...
+HOVER_MAX = 0.02  # m: ... up to this
+PRESS_DEEPER = 0.004  # m: a single press its link is over is asked this much farther in
+HOVER_STEP = 0.02  # m per control step across, at most, on the way to a press asked from afar
 
 
 def squeezed(patches: np.ndarray) -> np.ndarray:
@@ -468,15 +484,6 @@ def realise(embodiment: Embodiment, q_start: np.ndarray, patches: np.ndarray, *,
     q, cost = dls_ik(embodiment, solve_from, residual, select, iters=iters, prior=solve_from, prior_weight=weights)
     points, normals = embodiment.fk(q[None])
     return q, cost, select(points[0], normals[0])
-
-
-LIFT_HEIGHT = 0.014  # m: a pressing link lifts this far out from its press point before it moves on
-LIFT_JUMP = 0.012  # m: a press asked this far across its normal from the last step's is a move to another spot
-LIFT_STEPS = 6  # control steps at most spent lifting
-LIFT_DONE = 0.010  # m: ... and it counts as lifted once its leading point is this far out
-HOVER_SLOPE = 0.5  # a press asked this far across from its link is approached this much higher (m per m) ...
-HOVER_MAX = 0.02  # m: ... up to this
-HOVER_STEP = 0.02  # m per control step across, at most, on the way to a press asked from afar
 
 
 def pokes_only(patches: np.ndarray) -> bool:
