@@ -22,8 +22,8 @@ from kite_agents.decoder import ActionDecoder
 from kite_agents.encoder import ContactEncoder, IntentReadout
 from kite_agents.interface import MissingCheckpointError
 from kite_agents.policy import IntentPolicy
-from kite_agents.refine import (LIFT_DONE, LIFT_JUMP, LIFT_STEPS, across_distance, hover_waypoint, leading_point,
-                                 lift_height, lifted, pokes_only, realise, PRESS_DEEPER)
+from kite_agents.refine import (LIFT_DONE, LIFT_JUMP, LIFT_STEPS, PRESS_DEEPER, across_distance, hover_waypoint,
+                                 leading_point, lift_height, lifted, pokes_only, realise)
 from kite_envs import embodiments
 from kite_envs.embodiments.base import Embodiment
 
@@ -82,7 +82,7 @@ class IntentDecoder:
         self.embodiment, self.decoder, self.readout, self.digest = embodiment, decoder.eval(), readout, digest
         self.refine = refine
         self._previous: tuple[np.ndarray, np.ndarray] | None = None
-        self._asked: np.ndarray | None = None  # the last step's asked patches (present rows), no lift in progress
+        self._asked: np.ndarray | None = None  # the present patches asked at the last step routed (not lifted)
         self._lift: tuple[np.ndarray, int, int] | None = None  # (old press patch (8,), its link, steps so far)
 
     def reset(self) -> None:
