@@ -412,6 +412,26 @@ def realise(embodiment: Embodiment, q_start: np.ndarray, patches: np.ndarray, *,
                     best = (total, fixed)
         if best is not None:
             chosen_at_start.append(best[1])
+    elif (pair_search and not pairs and len(poke_rows) == 1 and present.sum() == 1
+          and not (previous is not None and len(previous[0]) and covers(previous[0], want_p))):
+        # A new press alone: each distal link, from the current pose with its best point,
+        # through a short solve; the least residual and change wins (the Composite's jaw led
+        # at the start pose, but pressing with it held the housing on the keys).
+        points, normals = embodiment.fk(embodiment.clip(start)[None])
+        costs = assignment_costs(points[0], normals[0], patches, None, distal, body)[present]
+        best_press: tuple[float, np.ndarray] | None = None
+        for a in np.unique(body[distal]):
+            fixed = np.array([np.flatnonzero(body == a)[costs[0, body == a].argmin()]])
+            chosen_at_start.clear()
+            chosen_at_start.append(fixed)
+            q_try, res = dls_ik(embodiment, start, residual, select, iters=PAIR_SEARCH_ITERS,
+                                prior=start, prior_weight=weights)
+            total = res ** 2 + float((weights * (q_try - start)) @ (weights * (q_try - start)))
+            if best_press is None or total < best_press[0]:
+                best_press = (total, fixed)
+        chosen_at_start.clear()
+        if best_press is not None:
+            chosen_at_start.append(best_press[1])
     elif pair_search and not covered and len(pairs):
         # A new hold-and-press (a pinch and presses): the hand's geometry must fit them all,
         # so every ordered pair of distal links for the pinch (the presses on the best free

@@ -448,3 +448,22 @@ def test_the_oracle_replay_waits_for_the_target_at_each_stage():
     assert len(labels) == len(source)
     assert source[0] == 0 and source[-1] == 3 and (np.diff(source) >= 0).all()
     assert set(np.diff(source)) <= {0, 1}  # one key at a time
+
+
+def test_a_new_press_goes_to_the_link_that_realises_it_best():
+    """A press with no link yet (the episode's first key) is given to the distal link whose
+    short solve realises it with the least residual and change, not to the one that happens
+    to lead at the start pose: the Composite presses with its stick (pressing with a jaw
+    tilted down, its housing came down on the keys and held the jaw 9 mm above its key)."""
+    env = gym.make("KITE/KeyboardPress-Composite-v0", num_points=16, camera_resolution=4)
+    base = env.unwrapped
+    body = np.asarray(base.embodiment.template.body_ids)
+    stick = base.embodiment.model.body("stick").id
+    for seed in range(6):
+        obs, info = env.reset(seed=seed)
+        key_top = base.data.xpos[base.task._keys[info["target_keys"][0]]] + np.array([0.0, 0.0, 0.004])
+        patch = np.zeros((MAX_PATCHES, 8), dtype=np.float32)
+        patch[0] = [*(key_top - [0.0, 0.0, 0.006]), 0.0, 0.0, 1.0, 0.0, 1.0]  # press the first key
+        _q, _cost, chosen = realise(base.embodiment, obs["qpos"].astype(np.float64), patch)
+        assert body[chosen[0]] == stick, f"seed {seed}"
+    env.close()
