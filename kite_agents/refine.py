@@ -14,6 +14,9 @@ distinct links. For a poke (a patch without an opposing partner: a press), templ
 points of the unassigned links near it (within :data:`CLEAR_RADIUS` across its normal)
 are kept :data:`CLEARANCE` out along the normal, so the intended link alone makes the
 contact (a fingertip presses a key, not the fingers beside it).
+A press alone that the last step's links do not cover is tried on each distal link with
+a short solve, the least residual and change winning (the link leading at the start pose
+may be one whose press brings the rest of the robot down onto the object).
 
 A *hold-and-press* (a pinch and a press in one set: a bottle held by its neck while its
 pump head is pressed) is one grasp the hand's geometry must fit: a new one is searched
