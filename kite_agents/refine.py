@@ -515,15 +515,18 @@ def pokes_only(patches: np.ndarray) -> bool:
     return bool(present.any()) and not bool(squeezed(patches).any())
 
 
+def link_points(embodiment: Embodiment, q: np.ndarray, link: int) -> np.ndarray:
+    """(P, 3) the template points of link ``link`` (MuJoCo body id) at configuration ``q`` (n,), world, m."""
+    points = embodiment.fk(np.asarray(q, dtype=np.float64)[None])[0][0]
+    return points[np.asarray(embodiment.template.body_ids) == link]
+
+
 def lift_height(embodiment: Embodiment, q: np.ndarray, link: int, point: np.ndarray, normal: np.ndarray) -> float:
     """How far (m) link ``link``'s leading point over ``point`` (within :data:`PRESS_FOOTPRINT`
     across ``normal``) lies out from ``point`` along ``normal``, at configuration ``q`` (n,)."""
-    points = embodiment.fk(np.asarray(q, dtype=np.float64)[None])[0][0]
-    on = points[np.asarray(embodiment.template.body_ids) == link]
-    offset = on - point
-    height = offset @ normal
-    across = np.linalg.norm(offset - height[:, None] * normal, axis=1)
-    over = across < PRESS_FOOTPRINT
+    on = link_points(embodiment, q, link)
+    height = (on - point) @ normal
+    over = across_distance(point, on, normal) < PRESS_FOOTPRINT
     return float(height[over].min() if over.any() else height.min())
 
 
@@ -539,8 +542,7 @@ def lifted(patches: np.ndarray, anchor: np.ndarray) -> np.ndarray:
 def leading_point(embodiment: Embodiment, q: np.ndarray, link: int, normal: np.ndarray) -> np.ndarray:
     """(3,) link ``link``'s lowest template point along ``normal`` (its lead when pushing
     against it) at configuration ``q`` (n,), world frame, m."""
-    points = embodiment.fk(np.asarray(q, dtype=np.float64)[None])[0][0]
-    on = points[np.asarray(embodiment.template.body_ids) == link]
+    on = link_points(embodiment, q, link)
     return on[int(np.argmin(on @ normal))]
 
 

@@ -454,7 +454,7 @@ def test_a_new_press_goes_to_the_link_that_realises_it_best():
     """A press with no link yet (the episode's first key) is given to the distal link whose
     short solve realises it with the least residual and change, not to the one that happens
     to lead at the start pose: the Composite presses with its stick (pressing with a jaw
-    tilted down, its housing came down on the keys and held the jaw 9 mm above its key)."""
+    tilted down, its housing came down on the keys and held the jaw 5 mm above its key)."""
     env = gym.make("KITE/KeyboardPress-Composite-v0", num_points=16, camera_resolution=4)
     base = env.unwrapped
     body = np.asarray(base.embodiment.template.body_ids)
