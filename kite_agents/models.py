@@ -126,6 +126,10 @@ class IntentDecoder:
             out = patches.copy()
             k = np.flatnonzero(patches[:, 7] > 0.5)[0]
             if waypoint is not None:
+                # Handed on as the real ask, not the waypoint realised: the link search
+                # then runs again at every step of the approach, and re-chooses the link as
+                # the hand nears (handed on as the waypoint, the first choice, made from
+                # afar, stays: KeyboardPress kite Wuji -> Composite 97 -> 78 % at 100 episodes).
                 self._hand_on(present)
                 out[k, :3] = waypoint
             else:

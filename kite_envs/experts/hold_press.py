@@ -139,11 +139,6 @@ def _residual(embodiment: Embodiment, links: tuple[np.ndarray, np.ndarray, np.nd
     pressed_part = (np.linalg.norm(keep[:, :2], axis=1) < keep[:, 3]) & (
         np.abs(keep[:, 2] + keep[:, 4] - shape.press_z) < 1e-3)
     keep[pressed_part, 2] += min(press_dz, 0.0)
-    # The holders stay clear of the pressed part all the way down: where it will be at the
-    # bottom of its travel (a finger pressing alone leaves them where they are).
-    bottomed = np.array(shape.keep_out, dtype=np.float64)[pressed_part]
-    bottomed[:, 2] -= shape.travel
-    holder_keep = np.concatenate([np.delete(keep, held, axis=0), bottomed])
     press_target = np.array([0.0, 0.0, shape.press_z + press_dz])
 
     def select(points: np.ndarray, normals: np.ndarray) -> tuple[np.ndarray, ...]:

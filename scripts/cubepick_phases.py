@@ -1,0 +1,91 @@
+"""Diagnostic: how far a CubePick episode gets - touch, pinch, lift, hold.
+
+CubePick succeeds when the cube is 10 cm up and touched for 0.5 s (the task's docstring);
+a success rate says nothing about which phase fails. This runs an agent on the evaluation
+seeds and prints, per episode: the first step a robot link touched the cube, the first
+step two links touched it from opposite sides (a pinch: contact normals more than 120
+degrees apart), how far the cube was pushed across the table before that pinch (mm),
+the highest lift (mm) and its step, the lift at the end, which links touched the cube at
+its highest, and how the episode ended; then the counts per phase.
+
+    python scripts/cubepick_phases.py --agent oracle --target WujiHand --episodes 6
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import gymnasium as gym
+import numpy as np
+
+from kite_agents.interface import make_agent
+from kite_envs.seeds import EVAL_SEED_START
+
+
+def pinched(info: dict) -> bool:
+    """Two different links touching the cube with normals more than 120 degrees apart."""
+    normals = np.asarray(info["contact_normals"])
+    links = info["contact_links"]
+    for i in range(len(links)):
+        for j in range(i + 1, len(links)):
+            if links[i] and links[j] and links[i] != links[j] and normals[i] @ normals[j] < -0.5:
+                return True
+    return False
+
+
+def run(env: gym.Env, agent, seed: int) -> dict:
+    """One episode of ``agent`` in ``env`` (both made once per run, reset per seed)."""
+    obs, info = env.reset(seed=seed)
+    agent.reset(seed)
+    start = np.asarray(info["object_pos"], dtype=float).copy()
+    first_touch = first_pinch = None
+    pushed = 0.0
+    best = (-1.0, None, ())
+    reason = "time limit"
+    for step in range(env.spec.max_episode_steps or 200):
+        obs, _reward, terminated, truncated, info = env.step(agent.act(obs))
+        links = tuple(sorted({name for name in info["contact_links"] if name}))
+        if links and first_touch is None:
+            first_touch = step
+        if first_pinch is None:
+            pushed = max(pushed, float(np.linalg.norm(np.asarray(info["object_pos"])[:2] - start[:2])))
+            if pinched(info):
+                first_pinch = step
+        lift = float(info["lift_height"])
+        if lift > best[0]:
+            best = (lift, step, links)
+        if terminated or truncated:
+            reason = "success" if info.get("is_success") else (info.get("failure") or "time limit")
+            break
+    return {"seed": seed, "first_touch": first_touch, "first_pinch": first_pinch, "pushed_mm": 1000 * pushed,
+            "max_lift_mm": 1000 * best[0], "max_lift_step": best[1], "links_at_max": best[2],
+            "end_lift_mm": 1000 * float(info["lift_height"]), "end": reason}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--agent", default="oracle")
+    parser.add_argument("--target", default="WujiHand")
+    parser.add_argument("--source", default="Gripper")
+    parser.add_argument("--episodes", type=int, default=6)
+    parser.add_argument("--first-seed", type=int, default=EVAL_SEED_START)
+    args = parser.parse_args()
+    env = gym.make(f"KITE/CubePick-{args.target}-v0")
+    agent = make_agent(args.agent, env, source=args.source)
+    rows = [run(env, agent, args.first_seed + k) for k in range(args.episodes)]
+    env.close()
+    for r in rows:
+        print(f"seed {r['seed']}: touch {r['first_touch']}, pinch {r['first_pinch']}, pushed "
+              f"{r['pushed_mm']:.0f} mm before the pinch, max lift {r['max_lift_mm']:.0f} mm at step "
+              f"{r['max_lift_step']} by {', '.join(r['links_at_max']) or 'nothing'}, end lift "
+              f"{r['end_lift_mm']:.0f} mm, ended: {r['end']}")
+    touched = sum(r["first_touch"] is not None for r in rows)
+    pinches = sum(r["first_pinch"] is not None for r in rows)
+    lifted = sum(r["max_lift_mm"] >= 100 for r in rows)
+    done = sum(r["end"] == "success" for r in rows)
+    print(f"{args.agent} CubePick {args.source} -> {args.target}, {len(rows)} episodes: touched {touched}, "
+          f"pinched {pinches}, lifted >= 10 cm {lifted}, succeeded {done}")
+
+
+if __name__ == "__main__":
+    main()
