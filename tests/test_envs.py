@@ -26,7 +26,7 @@ def test_twenty_builtin_ids_registered_and_the_refused_one_says_why():
     assert set(ALL_IDS) <= set(kite_envs.env_ids())
     assert len([i for i in kite_envs.env_ids() if i.split("-")[1] in ROBOTS]) == 20
     with pytest.raises(gym.error.NameNotFound, match="BottlePump-Gripper-v0 is not registered: BottlePump needs a "
-                                                      "robot with at least 3 separate distal links.*Gripper has 2"):
+                                                      "robot with at least 3 separately moving parts.*Gripper has 2"):
         gym.make("KITE/BottlePump-Gripper-v0")
 
 

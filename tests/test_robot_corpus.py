@@ -21,7 +21,7 @@ import kite_envs
 from kite_envs import embodiments
 from kite_envs.bench.fk import reference_fk
 from kite_envs.embodiments import RobotFileError
-from kite_envs.embodiments.analysis import closing_signs, open_pose
+from kite_envs.embodiments.analysis import closing_signs, moving_sides, open_pose
 from kite_envs.embodiments import examples
 from kite_envs.embodiments.examples import pybullet_data_dir
 
@@ -67,6 +67,19 @@ def test_closed_at_zero_jaws_close_with_decreasing_joint(corpus):
     for name in ("PandaHand", "Pr2Gripper"):
         assert (closing_signs(corpus[name])[6:] == -1).all(), name
     assert closing_signs(corpus["XarmGripper"])[6] == 1  # its drive joint counts closing travel
+
+
+def test_a_jaw_gripper_with_linkage_bars_moves_as_two_parts_and_is_refused_the_pump(corpus):
+    # The xArm gripper's 4-bar linkage makes its inner knuckles leaves of the tree too (four
+    # distal links), but they move with their jaws: two parts, so no hold-and-press.
+    xarm = corpus["XarmGripper"]
+    assert len(np.unique(xarm.template.body_ids[xarm.template.distal])) == 4
+    assert moving_sides(xarm) == 2
+    assert [moving_sides(corpus[name]) for name in ("PandaHand", "Pr2Gripper")] == [2, 2]
+    assert "KITE/BottlePump-XarmGripper-v0" not in kite_envs.env_ids()
+    assert "KITE/KeyboardPress-XarmGripper-v0" in kite_envs.env_ids()
+    with pytest.raises(gym.error.NameNotFound, match="at least 3 separately moving parts.*XarmGripper has 2"):
+        gym.make("KITE/BottlePump-XarmGripper-v0")
 
 
 def test_panda_file_needs_root_link_and_inertia_option():

@@ -13,6 +13,7 @@ import pytest
 
 import kite_envs
 from kite_envs.bench.floors import BLIND, POLICIES, evaluate
+from kite_envs.embodiments.analysis import moving_sides
 from kite_envs.env import KiteEnv
 from kite_envs.tasks import make_task
 from kite_envs.tasks.bottle_pump import TRAVEL as PUMP_TRAVEL
@@ -176,9 +177,14 @@ def test_pump_pressed_without_a_hold_is_no_success():
 
 def test_the_plain_gripper_is_refused_for_the_pump_with_a_reason():
     gripper = kite_envs.embodiments.load("Gripper")
-    assert "needs a robot with at least 3 separate distal links" in make_task("BottlePump").refusal(gripper)
+    assert "needs a robot with at least 3 separately moving parts" in make_task("BottlePump").refusal(gripper)
     assert make_task("BottlePump").refusal(kite_envs.embodiments.load("Composite")) == ""
-    with pytest.raises(ValueError, match="at least 3 separate distal links"):
+    # the parts counted from the kinematics: jaws opposite, a stick no joint moves, fingers each
+    counts = {name: moving_sides(kite_envs.embodiments.load(name))
+              for name in ("Gripper", "Composite", "JawFinger", "BarrettHand", "AllegroHand", "WujiHand", "ShadowHand")}
+    assert counts == {"Gripper": 2, "Composite": 3, "JawFinger": 3, "BarrettHand": 3, "AllegroHand": 4,
+                      "WujiHand": 5, "ShadowHand": 5}
+    with pytest.raises(ValueError, match="at least 3 separately moving parts"):
         KiteEnv("BottlePump", "Gripper")
 
 

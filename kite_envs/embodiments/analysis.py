@@ -14,6 +14,8 @@ neighbours, a spread, a roll).
   decreasing it does, 0 for the wrist joints, for joints whose approach is within
   ``MIN_APPROACH`` of 0 and for hinges about the finger direction (within
   ``TWIST_DEGREES``: a spread that turns fingers about the approach axis).
+- :func:`moving_sides`: how many parts of the hand move apart from each other (a jaw
+  and the linkage bars that move with it are one; a stick fixed to the body is one).
 - :func:`open_pose` (n,): the hand's open configuration, wrist joints zero. Every joint
   stays at its zero (clipped into its limits: fingers straight) unless it has a closing
   sign and that zero lies at the closed end of its range - within ``CLOSED_END`` of its
@@ -41,6 +43,10 @@ MIN_APPROACH = 0.2
 CLOSED_END = 0.1
 #: Hinges whose axis is this close to the finger direction are twists (neither open nor close).
 TWIST_DEGREES = 30.0
+#: Distal links whose motion signatures agree this well (cosine) move as one side.
+SAME_SIDE_COSINE = 0.5
+#: A joint moves a distal link when its centroid's speed under it is above this share of the largest.
+MOVES_SHARE = 0.05
 _STEP = 1e-4  # fraction of a joint's range moved to measure its velocity (FK is exact: first order)
 
 _CACHE: "weakref.WeakKeyDictionary[Embodiment, tuple[np.ndarray, np.ndarray]]" = weakref.WeakKeyDictionary()
@@ -163,3 +169,44 @@ def open_pose(embodiment: Embodiment) -> np.ndarray:
     this is ``embodiment.clip(np.zeros(n))`` with the wrist at zero.
     """
     return _analyse(embodiment)[1].copy()
+
+
+def moving_sides(embodiment: Embodiment) -> int:
+    """How many parts of the hand move apart from each other. Two distal links are one
+    side when every hand joint moves both or neither (a joint moves a link when its
+    centroid's velocity under it is above :data:`MOVES_SHARE` of the largest for that
+    link) and moves both the same way (cosine above :data:`SAME_SIDE_COSINE`), at the open
+    pose; links that no hand joint moves (a stick fixed to the gripper body) make one side
+    of their own. Fingers with joints of their own are sides each; a two-jaw gripper is
+    two, however many linkage bars move with each jaw (a 4-bar gripper's inner knuckles
+    are leaves of its kinematic tree too). Read-only."""
+    clusters = _clusters(embodiment)[0]
+    hand = np.arange(6, embodiment.num_joints)
+    if not len(hand):
+        return len(clusters)
+    q0 = open_pose(embodiment)
+    lo, hi = embodiment.joint_limits.T
+    steps = _STEP * np.maximum(hi[hand] - lo[hand], 1e-6)
+    steps = np.where(q0[hand] + steps > hi[hand], -steps, steps)  # into the range (open jaws sit at a limit)
+    moved = np.repeat(q0[None], len(hand) + 1, axis=0)
+    moved[1 + np.arange(len(hand)), hand] += steps
+    points = embodiment.fk(embodiment.clip(moved))[0]
+    velocities = []  # per link (J, 3)
+    for cluster in clusters:
+        centre = points[:, cluster].mean(axis=1)  # (J + 1, 3)
+        velocities.append((centre[1:] - centre[0]) / steps[:, None])
+    speeds = [np.linalg.norm(v, axis=1) for v in velocities]
+    moves = [s > MOVES_SHARE * s.max() if s.max() > 1e-9 else np.zeros(len(s), dtype=bool) for s in speeds]
+
+    def same_side(a: int, b: int) -> bool:
+        if not (moves[a] == moves[b]).all():
+            return False
+        both = moves[a]
+        cos = (velocities[a][both] * velocities[b][both]).sum(axis=1) / (speeds[a][both] * speeds[b][both])
+        return bool((cos > SAME_SIDE_COSINE).all())
+
+    sides: list[int] = []  # one representative link per side
+    for k in range(len(clusters)):
+        if not any(same_side(k, rep) for rep in sides):
+            sides.append(k)
+    return len(sides)

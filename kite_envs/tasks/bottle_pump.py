@@ -20,9 +20,10 @@ degrees) throughout. (The bottle stays on the table: a rigid stick fixed to a gr
 cannot press a head that its own jaws hold off the table, since stick, jaws and bottle
 would move as one.) Failure: the bottle tilts past 45 degrees or leaves the table.
 
-Who can do it: a robot needs at least three separate distal links (fingertips, jaws, a
-stick), two to hold and one to press; the plain parallel-jaw gripper has two, so its
-``BottlePump`` id is not registered (:meth:`BottlePump.refusal`).
+Who can do it: a robot needs at least three separately moving parts (fingers, jaws, a
+stick fixed to the body; :func:`kite_envs.embodiments.analysis.moving_sides`), two to hold
+and one to press; a parallel-jaw gripper has two however many linkage bars move with its
+jaws, so its ``BottlePump`` id is not registered (:meth:`BottlePump.refusal`).
 
 Dense reward in [0, 1]: 0.3 * hold + 0.2 * reach (exp(-d / 5 cm), d from the nearest
 robot link origin to the head) + 0.5 * (press / 80 % while held), times the bottle's
@@ -37,6 +38,7 @@ import mujoco
 import numpy as np
 
 from kite_envs.contacts import ContactSet
+from kite_envs.embodiments.analysis import moving_sides
 from kite_envs.embodiments.base import Embodiment
 from kite_envs.scene import OBJECT_CONAFFINITY, OBJECT_CONTYPE, TABLE_HALF
 from kite_envs.tasks.base import (OBJ, HoldAndPress, HoldGoal, KeepOut, PressGoal, Task, TaskStatus, body_z_axis,
@@ -60,7 +62,7 @@ HOLD_LAPSE_STEPS = 1  # control steps a hold may go without its opposite touches
 UPRIGHT_TILT, FAIL_TILT = math.radians(15), math.radians(45)
 POS_RANGE = 0.10  # m
 PLASTIC_FRICTION = 0.6
-MIN_DISTAL_LINKS = 3
+MIN_MOVING_PARTS = 3
 
 
 def holds(contacts: ContactSet, geoms: np.ndarray) -> bool:
@@ -86,10 +88,11 @@ class BottlePump(Task):
     feature_names = ("pump_head",)
 
     def refusal(self, embodiment: Embodiment) -> str:
-        distal = len(np.unique(embodiment.template.body_ids[embodiment.template.distal]))
-        if distal < MIN_DISTAL_LINKS:
-            return (f"BottlePump needs a robot with at least {MIN_DISTAL_LINKS} separate distal links (two to hold "
-                    f"the bottle's neck, one to press its pump); {embodiment.name} has {distal}")
+        parts = moving_sides(embodiment)
+        if parts < MIN_MOVING_PARTS:
+            return (f"BottlePump needs a robot with at least {MIN_MOVING_PARTS} separately moving parts (fingers, "
+                    f"jaws, a stick fixed to the body: two to hold the bottle's neck from opposite sides, one to "
+                    f"press its pump); {embodiment.name} has {parts}")
         return ""
 
     def build(self, scene: mujoco.MjSpec) -> None:
