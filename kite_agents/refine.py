@@ -40,6 +40,7 @@ from typing import Callable
 
 import numpy as np
 
+from kite_envs.embodiments.analysis import open_pose
 from kite_envs.embodiments.base import Embodiment
 from kite_envs.experts.ik import axis_angle, dls_ik, place, wrist_angles, wrist_rotation
 from kite_envs.experts.postures import hand_postures
@@ -61,6 +62,7 @@ PRESS_FOOTPRINT = 0.025  # m: a press is made by its link's lowest point this cl
 ROBOT_LEAD_WEIGHT = 1.0  # m per m a poke's link trails the robot's leading point along the push
 PROXIMAL_PENALTY = 0.03  # m added to the cost of points on non-distal links: contacts go to fingertips and pads first
 PAIR_SEARCH_ITERS = 8
+PINCH_APPROACH_SHARE = 0.5  # a pinch's two links close toward each other at least this share of the most any pair does
 PAIR_CURL_SHARES = (0.0, 0.5, 0.8)  # shares of the way to the grasp posture the turned starts take
 CLOSES_INTO = 0.3  # cos: a pinch's links must close this directly into the object
 PAIR_ROLL_SHARE = 0.5  # the curl share whose turned start is also tried rolled by PAIR_ROLLS
@@ -195,6 +197,31 @@ def covers(previous: np.ndarray, wanted: np.ndarray) -> bool:
 
 
 _FINGER_CHAINS: "weakref.WeakKeyDictionary[Embodiment, dict[int, np.ndarray]]" = weakref.WeakKeyDictionary()
+_PINCHING_PAIRS: "weakref.WeakKeyDictionary[Embodiment, set[tuple[int, int]]]" = weakref.WeakKeyDictionary()
+
+
+def pinching_pairs(embodiment: Embodiment) -> set[tuple[int, int]]:
+    """Ordered pairs of distal links (MuJoCo body ids) that can pinch: those whose centroids
+    come together, between the open pose and the grasp-synergy posture, by at least
+    :data:`PINCH_APPROACH_SHARE` of the most any pair does (thumb against finger, jaw
+    against jaw; not two fingers side by side, which close in parallel). (Cached.)"""
+    cached = _PINCHING_PAIRS.get(embodiment)
+    if cached is not None:
+        return cached
+    q_open = open_pose(embodiment)
+    q_closed = q_open.copy()
+    q_closed[6:] = hand_postures(embodiment).closed[6:]
+    points = embodiment.fk(embodiment.clip(np.stack([q_open, q_closed])))[0]
+    body = np.asarray(embodiment.template.body_ids)
+    links = np.unique(body[np.asarray(embodiment.template.distal, dtype=bool)])
+    centres = np.stack([points[:, body == link].mean(axis=1) for link in links], axis=1)  # (2, L, 3)
+    gap = np.linalg.norm(centres[:, :, None] - centres[:, None], axis=-1)  # (2, L, L)
+    approach = gap[0] - gap[1]
+    np.fill_diagonal(approach, -np.inf)
+    bound = PINCH_APPROACH_SHARE * approach.max()
+    pairs = {(int(links[i]), int(links[j])) for i, j in zip(*np.nonzero(approach >= bound)) if i != j}
+    _PINCHING_PAIRS[embodiment] = pairs
+    return pairs
 
 
 def finger_chains(embodiment: Embodiment) -> dict[int, np.ndarray]:
@@ -395,16 +422,20 @@ def realise(embodiment: Embodiment, q_start: np.ndarray, patches: np.ndarray, *,
     covered = bool(pairs) and previous is not None and covers(previous[0], want_p[list(pairs[0])])
     solve_from = start
     if pair_search and not covered and len(pairs) == 1 and present.sum() == 2:
-        # A new pinch alone: every ordered pair of distal links, each from the current pose
-        # with its points chosen there; the least change wins (a thumb may oppose a finger
-        # only after the wrist turns, which a nearest-point choice never considers).
+        # A new pinch alone: every ordered pair of distal links that can pinch
+        # (:func:`pinching_pairs`), each from the current pose with its points chosen there;
+        # the least change wins (a thumb may oppose a finger only after the wrist turns,
+        # which a nearest-point choice never considers). Among all pairs, two fingertips
+        # side by side won from the start pose 24 cm up (the pinch is asked from the first
+        # step), and spread apart they let the cube slip or tip.
         points, normals = embodiment.fk(embodiment.clip(start)[None])
         costs = assignment_costs(points[0], normals[0], patches, closing, distal, body)[present]
         links = np.unique(body[distal])
+        allowed = pinching_pairs(embodiment)
         best: tuple[float, np.ndarray] | None = None
         for a in links:
             for b in links:
-                if a == b:
+                if (int(a), int(b)) not in allowed:
                     continue
                 fixed = np.array([np.flatnonzero(body == a)[costs[0, body == a].argmin()],
                                   np.flatnonzero(body == b)[costs[1, body == b].argmin()]])

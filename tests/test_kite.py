@@ -21,7 +21,7 @@ from kite_agents.encoder import ContactEncoder
 from kite_agents.interface import MissingCheckpointError, make_agent
 from kite_agents.labels import (HOLD_PRESS_STANDOFF_MAX, POKE_STANDOFF_MAX, SQUEEZE, STANDOFF_MAX, STANDOFF_RATE,
                                episode_labels)
-from kite_agents.refine import HOLD_REACH, PRESS_FOOTPRINT, covers, finger_chains, realise
+from kite_agents.refine import HOLD_REACH, PRESS_FOOTPRINT, covers, finger_chains, pinching_pairs, realise
 from kite_agents.models import load_decoder, load_encoder
 from kite_agents.synthetic import SyntheticIntents
 from kite_agents.train_decoders import report
@@ -466,4 +466,44 @@ def test_a_new_press_goes_to_the_link_that_realises_it_best():
         patch[0] = [*(key_top - [0.0, 0.0, 0.006]), 0.0, 0.0, 1.0, 0.0, 1.0]  # press the first key
         _q, _cost, chosen = realise(base.embodiment, obs["qpos"].astype(np.float64), patch)
         assert body[chosen[0]] == stick, f"seed {seed}"
+    env.close()
+
+
+def test_a_pinch_is_made_by_links_that_close_toward_each_other():
+    """A pinch's pair is chosen among the links that come together under the hand's grasp
+    synergy: the thumb against a finger, the Barrett hand's opposed finger against the
+    other two, jaw against jaw; never two fingers side by side (chosen from the start pose,
+    they pinched the cube spread apart and let it slip), nor the Composite's stick."""
+    def names(robot):
+        embodiment = kite_envs.embodiments.load(robot)
+        pairs = pinching_pairs(embodiment)
+        assert all((b, a) in pairs for a, b in pairs)  # either order
+        return {tuple(sorted(embodiment.body_names[i].split("/")[-1] for i in pair)) for pair in pairs}
+
+    assert names("AllegroHand") == {("link_15.0", "link_3.0"), ("link_15.0", "link_7.0"), ("link_11.0", "link_15.0")}
+    assert names("BarrettHand") == {("f1_distal", "f3_distal"), ("f2_distal", "f3_distal")}
+    assert names("Composite") == names("Gripper") == {("left_jaw", "right_jaw")}
+    assert all("finger1_link4" in pair for pair in names("WujiHand"))  # the thumb
+    assert all("thdistal" in pair for pair in names("ShadowHand"))
+
+
+def test_a_new_pinch_from_the_start_pose_goes_to_the_thumb():
+    """From the start pose 24 cm above the table, a pinch asked on two opposite faces of
+    the cube is given to the thumb and a finger (the least-change pair among all was two
+    fingers side by side on these seeds)."""
+    env = gym.make("KITE/CubePick-AllegroHand-v0", num_points=16, camera_resolution=4)
+    base = env.unwrapped
+    body = np.asarray(base.embodiment.template.body_ids)
+    thumb = base.embodiment.model.body("link_15.0").id
+    for seed in range(3):
+        obs, info = env.reset(seed=seed)
+        centre = np.asarray(info["object_pos"], dtype=np.float64)
+        quat = base.data.xquat[base.task._body]
+        yaw = np.arctan2(2 * (quat[0] * quat[3] + quat[1] * quat[2]), 1 - 2 * (quat[2] ** 2 + quat[3] ** 2))
+        normal = np.array([np.cos(yaw), np.sin(yaw), 0.0])  # out of one face
+        patches = np.zeros((MAX_PATCHES, 8), dtype=np.float32)
+        patches[0] = [*(centre + 0.019 * normal), *normal, 0.0, 1.0]  # 6 mm into each face
+        patches[1] = [*(centre - 0.019 * normal), *(-normal), 0.0, 1.0]
+        _q, _cost, chosen = realise(base.embodiment, obs["qpos"].astype(np.float64), patches)
+        assert thumb in body[chosen], f"seed {seed}: {body[chosen]}"
     env.close()
