@@ -430,20 +430,15 @@ def realise(embodiment: Embodiment, q_start: np.ndarray, patches: np.ndarray, *,
         # step), and spread apart they let the cube slip or tip.
         points, normals = embodiment.fk(embodiment.clip(start)[None])
         costs = assignment_costs(points[0], normals[0], patches, closing, distal, body)[present]
-        links = np.unique(body[distal])
-        allowed = pinching_pairs(embodiment)
         best: tuple[float, np.ndarray] | None = None
-        for a in links:
-            for b in links:
-                if (int(a), int(b)) not in allowed:
-                    continue
-                fixed = np.array([np.flatnonzero(body == a)[costs[0, body == a].argmin()],
-                                  np.flatnonzero(body == b)[costs[1, body == b].argmin()]])
-                q_try, res = dls_ik(embodiment, start, residual, lambda *_: fixed, iters=PAIR_SEARCH_ITERS,
-                                    prior=start, prior_weight=weights)
-                total = res ** 2 + float((weights * (q_try - start)) @ (weights * (q_try - start)))
-                if best is None or total < best[0]:
-                    best = (total, fixed)
+        for a, b in sorted(pinching_pairs(embodiment)):
+            fixed = np.array([np.flatnonzero(body == a)[costs[0, body == a].argmin()],
+                              np.flatnonzero(body == b)[costs[1, body == b].argmin()]])
+            q_try, res = dls_ik(embodiment, start, residual, lambda *_: fixed, iters=PAIR_SEARCH_ITERS,
+                                prior=start, prior_weight=weights)
+            total = res ** 2 + float((weights * (q_try - start)) @ (weights * (q_try - start)))
+            if best is None or total < best[0]:
+                best = (total, fixed)
         if best is not None:
             chosen_at_start.append(best[1])
     elif (pair_search and not pairs and len(poke_rows) == 1 and present.sum() == 1

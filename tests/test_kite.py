@@ -497,10 +497,9 @@ def test_a_new_pinch_from_the_start_pose_goes_to_the_thumb():
     thumb = base.embodiment.model.body("link_15.0").id
     for seed in range(3):
         obs, info = env.reset(seed=seed)
-        centre = np.asarray(info["object_pos"], dtype=np.float64)
-        quat = base.data.xquat[base.task._body]
-        yaw = np.arctan2(2 * (quat[0] * quat[3] + quat[1] * quat[2]), 1 - 2 * (quat[2] ** 2 + quat[3] ** 2))
-        normal = np.array([np.cos(yaw), np.sin(yaw), 0.0])  # out of one face
+        cube = base.task.expert_goals(base.model, base.data)[0]  # its centre and yaw
+        centre = cube.centre
+        normal = np.array([np.cos(cube.yaw), np.sin(cube.yaw), 0.0])  # out of one face
         patches = np.zeros((MAX_PATCHES, 8), dtype=np.float32)
         patches[0] = [*(centre + 0.019 * normal), *normal, 0.0, 1.0]  # 6 mm into each face
         patches[1] = [*(centre - 0.019 * normal), *(-normal), 0.0, 1.0]

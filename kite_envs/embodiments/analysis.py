@@ -182,8 +182,8 @@ def moving_sides(embodiment: Embodiment) -> int:
     are leaves of its kinematic tree too). Read-only."""
     clusters = _clusters(embodiment)[0]
     hand = np.arange(6, embodiment.num_joints)
-    if not len(hand):
-        return len(clusters)
+    if not len(hand):  # nothing moves relative to the body: one rigid part (or none)
+        return min(len(clusters), 1)
     q0 = open_pose(embodiment)
     lo, hi = embodiment.joint_limits.T
     steps = _STEP * np.maximum(hi[hand] - lo[hand], 1e-6)
