@@ -1,7 +1,8 @@
 """The leaderboard's static site and README table, built from the filed submissions.
 
 ``build(out)`` writes ``out/index.html`` (one table per protocol, sortable by a click on
-any column head, per-cell success with Wilson 95 % intervals, the mean over cells; the
+any column head, per-cell success with Wilson 95 % intervals - for the matrix, whose 114
+cells no one reads across, per task with its cells pooled -, the mean over cells; the
 privileged agents - the scripted expert, the oracle - in a table of their own, not
 ranked with the methods), one heatmap PNG per protocol (matplotlib, when installed) and
 ``out/leaderboard.md``. Every name and link from a submission is HTML-escaped; only
@@ -15,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from kite_agents.evaluation import report
+from kite_agents.evaluation.results import wilson_interval
 from kite_leaderboard.submission import PROTOCOLS, URL, Submission, load_all
 
 SORT_SCRIPT = """
@@ -51,6 +53,24 @@ def _cells(sub: Submission) -> dict[tuple, dict[str, Any]]:
     return {(c["task"], c["source"], c["target"]): c["summary"] for c in sub.results["cells"]}
 
 
+def _columns(sub: Submission, kind: str) -> dict[tuple, dict[str, Any]]:
+    """The table's columns for ``sub``: each grid cell, or for the matrix (114 cells, too
+    many to read across) each task, its cells pooled (successes and episodes summed, the
+    Wilson interval of the sums); the heatmap shows the matrix cell by cell."""
+    cells = _cells(sub)
+    if kind != "matrix":
+        return cells
+    pooled: dict[tuple, dict[str, Any]] = {}
+    for (task, _source, _target), summary in cells.items():
+        entry = pooled.setdefault((task, None, "all pairs"), {"successes": 0, "episodes": 0})
+        entry["successes"] += summary["successes"]
+        entry["episodes"] += summary["episodes"]
+    for entry in pooled.values():
+        entry["rate"] = entry["successes"] / max(entry["episodes"], 1)
+        entry["wilson"] = list(wilson_interval(entry["successes"], entry["episodes"]))
+    return pooled
+
+
 def mean_rate(sub: Submission) -> float:
     rates = [s["rate"] for s in _cells(sub).values()]
     return sum(rates) / len(rates)
@@ -63,7 +83,7 @@ def _link(text: str, url: str | None) -> str:
     return label
 
 
-def _row(rank: int | str, sub: Submission, keys: list[tuple]) -> str:
+def _row(rank: int | str, sub: Submission, keys: list[tuple], kind: str) -> str:
     meta, agent, proto = sub.meta, sub.agent, sub.results["protocol"]
     links = " ".join(x for x in (_link("paper", meta["paper"]) if meta["paper"] else "",
                                  _link("code", meta["code"]) if meta["code"] else "") if x)
@@ -76,7 +96,7 @@ def _row(rank: int | str, sub: Submission, keys: list[tuple]) -> str:
              f'{" (" + html.escape(agent["checkpoint"][:10]) + ")" if agent["checkpoint"] else ""}</td>',
              f'<td data-key="{proto["episodes_per_cell"]}">{proto["episodes_per_cell"]}</td>',
              f'<td data-key="{mean:.6f}"><b>{100 * mean:.1f}</b></td>']
-    by_key = _cells(sub)
+    by_key = _columns(sub, kind)
     for key in keys:
         s = by_key[key]
         lo, hi = s["wilson"]
@@ -87,12 +107,22 @@ def _row(rank: int | str, sub: Submission, keys: list[tuple]) -> str:
     return "<tr>" + "".join(cells) + "</tr>"
 
 
-def _table(subs: list[Submission], keys: list[tuple], ranked: bool) -> str:
+def _table(subs: list[Submission], keys: list[tuple], ranked: bool, kind: str) -> str:
     head = ["#", "method", "authors", "agent (checkpoint)", "episodes / cell", "mean %"]
-    head += [f"{k[0]}<br>{html.escape(k[1] or '')} &rarr; {html.escape(k[2])}" for k in keys] + ["suite, date"]
-    rows = [_row(i + 1 if ranked else "-", s, keys) for i, s in enumerate(subs)]
+    head += [_column_head(k, for_html=True) for k in keys] + ["suite, date"]
+    rows = [_row(i + 1 if ranked else "-", s, keys, kind) for i, s in enumerate(subs)]
     return ('<table class="board"><thead><tr>' + "".join(f"<th>{h}</th>" for h in head) + "</tr></thead><tbody>"
             + "".join(rows) + "</tbody></table>")
+
+
+def _column_head(key: tuple, for_html: bool) -> str:
+    """A column's head: the cell (task, source -> target), or a matrix task with its cells pooled."""
+    task, source, target = key
+    if source is None:
+        return f"{html.escape(task)}<br>all pairs" if for_html else f"{task} (all pairs)"
+    if for_html:
+        return f"{html.escape(task)}<br>{html.escape(source)} &rarr; {html.escape(target)}"
+    return f"{task} {source} → {target}"
 
 
 def _combined(subs: list[Submission], kind: str) -> dict[str, Any]:
@@ -122,13 +152,16 @@ def build(out: Path, submissions: list[Submission] | None = None) -> list[Path]:
         group = [s for s in subs if s.protocol == kind]
         if not group:
             continue
-        keys = sorted({k for s in group for k in _cells(s)}, key=lambda k: (k[0], k[1] or "", k[2]))
+        keys = sorted({k for s in group for k in _columns(s, kind)}, key=lambda k: (k[0], k[1] or "", k[2]))
         methods = sorted((s for s in group if not s.agent["privileged"]), key=mean_rate, reverse=True)
         privileged = sorted((s for s in group if s.agent["privileged"]), key=mean_rate, reverse=True)
         parts.append(f"<h2>{html.escape(kind)}</h2>")
-        parts.append(_table(methods, keys, ranked=True))
+        if kind == "matrix":
+            parts.append("<p>Every ordered pair of built-in robots that can both do the task; each task's "
+                         "column pools its cells (the heatmap below shows them one by one).</p>")
+        parts.append(_table(methods, keys, ranked=True, kind=kind))
         if privileged:
-            parts.append("<h3>privileged (not ranked)</h3>" + _table(privileged, keys, ranked=False))
+            parts.append("<h3>privileged (not ranked)</h3>" + _table(privileged, keys, ranked=False, kind=kind))
         try:
             png = report.heatmap(_combined(methods + privileged, kind), out / f"heatmap-{kind}.png")
             written.append(png)
@@ -136,10 +169,10 @@ def build(out: Path, submissions: list[Submission] | None = None) -> list[Path]:
         except ImportError:
             parts.append("<p>(no heatmap: matplotlib is not installed)</p>")
         markdown += [f"## {kind}", "", "| # | method | agent | episodes / cell | mean % | "
-                     + " | ".join(f"{k[0]} {k[1]} → {k[2]}" for k in keys) + " |",
+                     + " | ".join(_column_head(k, for_html=False) for k in keys) + " |",
                      "|" + "---|" * (5 + len(keys))]
         for rank, sub in [(str(i + 1), s) for i, s in enumerate(methods)] + [("*", s) for s in privileged]:
-            by_key = _cells(sub)
+            by_key = _columns(sub, kind)
             method = sub.meta["method"].replace("|", "\\|")
             markdown.append(f"| {rank} | {method} | {sub.agent['name']} | {sub.results['protocol']['episodes_per_cell']} "
                             f"| {100 * mean_rate(sub):.1f} | "

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from kite_agents.evaluation import results as R
-from kite_agents.evaluation.cells import grid_cells
+from kite_agents.evaluation.cells import grid_cells, matrix_cells
 from kite_leaderboard import site, submission
 from kite_leaderboard.cli import main as cli
 from kite_leaderboard.submission import SubmissionError, file, load_all, validate
@@ -20,17 +20,20 @@ META = {"method": "My method", "authors": ["A. Author", "B. Author"], "paper": "
         "code": "https://github.com/example/method"}
 
 
-def grid_doc(agent: str = "my_agent", wins: int = 3, privileged: bool = False, checkpoint: str | None = SHA) -> dict:
-    """A valid kite-eval grid results document of one agent (wins successes per cell)."""
+def grid_doc(agent: str = "my_agent", wins: int | dict[str, int] = 3, privileged: bool = False,
+             checkpoint: str | None = SHA, kind: str = "grid") -> dict:
+    """A valid kite-eval results document of one agent on the grid (or ``kind="matrix"``):
+    ``wins`` successes per cell (or per task: {task: wins})."""
     cells = []
-    for cell in grid_cells():
-        episodes = [{"seed": 10_000_000 + i, "success": i < wins, "return": float(i < wins), "length": 50 + i,
-                     "failure": None if i < wins else "time limit", "agent_ms_per_step": 1.0, "error": None}
+    for cell in grid_cells() if kind == "grid" else matrix_cells():
+        won = wins[cell.task] if isinstance(wins, dict) else wins
+        episodes = [{"seed": 10_000_000 + i, "success": i < won, "return": float(i < won), "length": 50 + i,
+                     "failure": None if i < won else "time limit", "agent_ms_per_step": 1.0, "error": None}
                     for i in range(EPISODES)]
         cells.append({"agent": agent, **cell.describe(), "checkpoint": checkpoint,
                       "summary": R.summarize(episodes), "episodes": episodes})
-    doc = {"schema_version": 1, "suite_version": "0.2.0", "command": "kite-eval --grid", "created": "2026-12-18T10:00:00Z",
-           "protocol": {"kind": "grid", "episodes_per_cell": EPISODES, "first_seed": 10_000_000,
+    doc = {"schema_version": 1, "suite_version": "0.2.0", "command": f"kite-eval --{kind}", "created": "2026-12-18T10:00:00Z",
+           "protocol": {"kind": kind, "episodes_per_cell": EPISODES, "first_seed": 10_000_000,
                         "last_seed": 10_000_000 + EPISODES - 1, "train_seeds_allowed": False},
            "env_kwargs": {}, "run": {"backend": "local", "workers": 2, "wall_s": 1.0},
            "agents": [{"name": agent, "version": "1", "checkpoint": checkpoint, "privileged": privileged, "options": {}}],
@@ -222,6 +225,26 @@ def test_site_escapes_names_ranks_privileged_apart_and_writes_markdown(tmp_path)
     markdown = (tmp_path / "site" / "leaderboard.md").read_text()
     assert "| 1 | Best | b | 10 | 80.0 |" in markdown and "| * | Scripted expert |" in markdown
     assert any(p.suffix == ".png" for p in written)
+
+
+def test_the_matrix_table_pools_each_task_and_the_heatmap_shows_its_cells(tmp_path):
+    wins = {"CubePick": 2, "KeyboardPress": 5, "BottlePump": 9}
+    matrix = validate(*_write(tmp_path, grid_doc(agent="m", wins=wins, kind="matrix"), _meta(method="Matrix method")),
+                      filed=[])
+    grid = validate(*_write(tmp_path, grid_doc(agent="g", wins=4), _meta(method="Grid method"), "g"), filed=[])
+    written = site.build(tmp_path / "site", [matrix, grid])
+    page = (tmp_path / "site" / "index.html").read_text()
+    matrix_part = page.split("<h2>matrix</h2>")[1]
+    assert matrix_part.count("all pairs</th>") == 3 and "&rarr;" not in matrix_part.split("</thead>")[0]
+    # 42 CubePick cells at 2/10 pooled: 84/420, Wilson interval of the sums
+    lo, hi = R.wilson_interval(84, 420)
+    assert f'<td data-key="0.200000">20<br><span class="interval">[{100 * lo:.0f}-{100 * hi:.0f}]</span></td>' in matrix_part
+    markdown = (tmp_path / "site" / "leaderboard.md").read_text()
+    mean = 100 * (42 * 0.2 + 42 * 0.5 + 30 * 0.9) / 114
+    assert ("| BottlePump (all pairs) | CubePick (all pairs) | KeyboardPress (all pairs) |" in markdown
+            and f"| 1 | Matrix method | m | 10 | {mean:.1f} | 90 | 20 | 50 |" in markdown)
+    assert "| 1 | Grid method | g | 10 | 40.0 | " + " | ".join(["40"] * 9) + " |" in markdown
+    assert {p.name for p in written} >= {"heatmap-grid.png", "heatmap-matrix.png"}
 
 
 def test_cli_submit_refuses_with_exit_2_and_files_a_genuine_one(tmp_path, capsys):
