@@ -16,8 +16,8 @@ problem:
   fewer than :data:`MIN_EPISODES` per cell, env options, imported robots, cells other
   than exactly the protocol's, more or fewer than one agent;
 - a duplicate (the same outcomes as a filed submission) or a re-submission (a filed
-  submission with the same method name, or the same agent and checkpoint on the same
-  protocol).
+  submission on the same protocol with the same method name, or the same agent and
+  checkpoint): a method has at most one grid entry and one matrix entry.
 
 What the table shows (agent, checkpoint, suite version, date, protocol) comes from the
 results file itself; the metadata only adds who and where. Submission ids are derived
@@ -181,8 +181,10 @@ def validate(results_path: Path, meta_path: Path, agent: str | None = None,
     for other in load_all() if filed is None else filed:
         if outcome_digest(other.results) == digest:
             raise SubmissionError(f"duplicate: the same outcomes as submission {other.id}")
-        if other.meta["method"].casefold() == meta["method"].casefold():
-            raise SubmissionError(f"re-submission: method {meta['method']!r} is already filed as {other.id}")
+        if other.meta["method"].casefold() == meta["method"].casefold() and other.protocol == submission.protocol:
+            # one entry per method and protocol: a method's grid and matrix results are two entries
+            raise SubmissionError(f"re-submission: method {meta['method']!r} is already filed for the "
+                                  f"{submission.protocol} as {other.id}")
         same_agent = (other.agent["name"], other.agent["checkpoint"], other.protocol) == (
             submission.agent["name"], submission.agent["checkpoint"], submission.protocol)
         if same_agent and submission.agent["checkpoint"] is not None:

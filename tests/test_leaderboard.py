@@ -184,6 +184,9 @@ def test_genuine_submission_is_filed_and_duplicates_and_resubmissions_are_refuse
     with pytest.raises(SubmissionError, match="re-submission: agent"):
         validate(*same_checkpoint, filed=filed)
     validate(*_write(tmp_path, grid_doc(wins=6, checkpoint="ef" * 32), _meta(method="Another"), "e"), filed=filed)
+    # the same method and checkpoint on the other protocol is its matrix entry, not a re-submission
+    matrix = validate(*_write(tmp_path, grid_doc(kind="matrix"), META, "f"), filed=filed)
+    assert matrix.protocol == "matrix" and matrix.agent["checkpoint"] == genuine.agent["checkpoint"]
 
 
 def test_file_names_come_from_the_content_never_from_the_submitter(tmp_path):
