@@ -23,7 +23,7 @@ from kite_agents.encoder import ContactEncoder, IntentReadout
 from kite_agents.interface import MissingCheckpointError
 from kite_agents.policy import IntentPolicy
 from kite_agents.refine import (LIFT_DONE, LIFT_JUMP, LIFT_STEPS, PRESS_DEEPER, across_distance, hover_waypoint,
-                                 leading_point, lift_height, lifted, pokes_only, realise)
+                                 holds_and_presses, leading_point, lift_height, lifted, pokes_only, realise)
 from kite_envs import embodiments
 from kite_envs.embodiments.base import Embodiment
 
@@ -57,7 +57,9 @@ class IntentDecoder:
     output and keeps the solution from ``q_t`` unless the other realises the patches with
     less than :data:`SWITCH_RATIO` of its residual (a far start, a new contact set). It
     remembers which links served which patches, so a moving contact keeps its link
-    (:func:`kite_agents.refine.assign`); :meth:`reset` forgets them.
+    (:func:`kite_agents.refine.assign`); :meth:`reset` forgets them. A hold-and-press is
+    also solved from the configuration the last step asked for, which wins on the same
+    ratio: the hand is still on its way to the grasp the search found.
 
     A press lets up before it moves on: when a set of presses only asks its press a key
     pitch away (more than :data:`~kite_agents.refine.LIFT_JUMP` across the normal) while
@@ -84,12 +86,14 @@ class IntentDecoder:
         self._previous: tuple[np.ndarray, np.ndarray] | None = None
         self._asked: np.ndarray | None = None  # the present patches asked at the last step routed (not lifted)
         self._lift: tuple[np.ndarray, int, int] | None = None  # (old press patch (8,), its link, steps so far)
+        self._command: np.ndarray | None = None  # the configuration the last step asked for
 
     def reset(self) -> None:
         """Forget the last step's contact links (call at every episode start)."""
         self._previous = None
         self._asked = None
         self._lift = None
+        self._command = None
 
     def route(self, q_t: np.ndarray, patches: np.ndarray) -> np.ndarray:
         """The patches (K, 8) the refinement realises this step for the asked ``patches``:
@@ -154,13 +158,23 @@ class IntentDecoder:
         patches = self.route(q_t, self.readout(z.reshape(1, -1))[0].numpy())
         from_state, state_cost, state_links = realise(self.embodiment, self.embodiment.clip(q_t), patches,
                                                       previous=self._previous)
+        if self._command is not None and holds_and_presses(patches):
+            # A hold-and-press keeps the grasp it searched for: the hand is still on its way
+            # to the last step's solution (the Composite rolled to hold a neck with its jaws
+            # level, the stick above), and solved afresh from where it is, it falls back to
+            # the nearer pose (unrolled, the stick 12 cm from the pump head).
+            from_last, last_cost, last_links = realise(self.embodiment, self._command, patches,
+                                                       previous=self._previous, pair_search=False)
+            if last_cost < SWITCH_RATIO * state_cost:
+                from_state, state_cost, state_links = from_last, last_cost, last_links
         from_decoder, decoder_cost, decoder_links = realise(self.embodiment, q, patches, pair_search=False)
         # Continuity first: the decoder's start (possibly another wrist turn or other fingers)
         # is taken only when it realises the intent clearly better than moving on from q_t.
         use_decoder = decoder_cost < SWITCH_RATIO * state_cost
         links = decoder_links if use_decoder else state_links
         self._previous = (patches[patches[:, 7] > 0.5, :3], links)
-        return from_decoder if use_decoder else from_state
+        self._command = from_decoder if use_decoder else from_state
+        return self._command
 
 
 def load_decoder(embodiment: Embodiment, refine: bool = True,

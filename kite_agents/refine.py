@@ -10,7 +10,8 @@ robot's kinematic model, the joint state and the intent (the patches are read ou
 :class:`kite_agents.encoder.IntentReadout`).
 
 Which template point serves which patch is chosen at the start (:func:`assign`), on
-distinct links. For a poke (a patch without an opposing partner: a press), template
+distinct links; a press goes to a distal link (fingertip, jaw, stick) while one is free.
+For a poke (a patch without an opposing partner: a press), template
 points of the unassigned links near it (within :data:`CLEAR_RADIUS` across its normal)
 are kept :data:`CLEARANCE` out along the normal, so the intended link alone makes the
 contact (a fingertip presses a key, not the fingers beside it).
@@ -22,7 +23,7 @@ A *hold-and-press* (a pinch and a press in one set: a bottle held by its neck wh
 pump head is pressed) is one grasp the hand's geometry must fit: a new one is searched
 over pinch pairs and turned, curled and rolled starts (:func:`realise`); the pinch may be
 made a little farther from the press than asked (:data:`HOLD_SHIFT` +-
-:data:`SLIDE_TOLERANCE`) and weighs more than the press (:data:`HOLD_WEIGHT`); the holding
+:data:`SLIDE_TOLERANCE`) and weighs as much as the press (:data:`HOLD_WEIGHT`); the holding
 links stay on the hold's side (:data:`HOLD_REACH`) and their fingers are free of the
 press's clearance, which shrinks to :data:`HOLD_PRESS_CLEAR_RADIUS`.
 
@@ -57,7 +58,7 @@ HOLD_SHIFT = 0.006  # m: a hold-and-press's pinch is made this much farther from
 SLIDE_TOLERANCE = 0.018  # m: ... give or take this (the hand's geometry fixes where it can press from a hold) ...
 SLIDE_WEIGHT = 0.2  # ... at this fraction of the position weight
 HOLD_REACH = 0.024  # m: the holding links reach at most this far past the asked hold toward the press
-HOLD_WEIGHT = 3.0  # a hold-and-press's pinch positions weigh this many times the press's
+HOLD_WEIGHT = 1.0  # a hold-and-press's pinch positions weigh this many times the press's (was 3)
 PRESS_FOOTPRINT = 0.025  # m: a press is made by its link's lowest point this close across the push to the asked point
 ROBOT_LEAD_WEIGHT = 1.0  # m per m a poke's link trails the robot's leading point along the push
 PROXIMAL_PENALTY = 0.03  # m added to the cost of points on non-distal links: contacts go to fingertips and pads first
@@ -168,10 +169,17 @@ def assign(points: np.ndarray, normals: np.ndarray, body: np.ndarray, patches: n
                 used.add(int(body[t]))
                 gap[:, j] = np.inf
     order = np.argsort(np.where(present, cost.min(axis=1), np.inf))
+    pokes = present & ~squeezed(patches)
     for k in order:
         if not present[k] or chosen[k] >= 0:
             continue
         ranked = np.argsort(cost[k])
+        if pokes[k] and distal is not None:
+            # A press is made by a distal link (fingertip, stick) while one is free: the
+            # Composite's palm, nearest its pump head at one step, sat on the head for the
+            # rest of the episode, its jaws 2-5 cm short of the neck.
+            tip = np.asarray(distal, dtype=bool)[ranked]
+            ranked = np.concatenate([ranked[tip], ranked[~tip]])
         for t in ranked:
             if int(body[t]) not in used:
                 chosen[k] = t
@@ -377,8 +385,9 @@ def realise(embodiment: Embodiment, q_start: np.ndarray, patches: np.ndarray, *,
             p = p.copy()
             p[:, [i, j]] += (HOLD_SHIFT * slide_toward)[None, None]  # measured from the shifted hold
             p[:, [i, j]] -= ((1.0 - SLIDE_WEIGHT) * free)[:, None]
-            # ... and it weighs more than the press: a press a centimetre off still lands on
-            # the pump head; a hold a centimetre off is no hold.
+            # ... and it weighs as much as the press (HOLD_WEIGHT): weighed three times over,
+            # the hold kept the Composite's stick, a fixed 41 mm above its jaws, 12-14 mm below
+            # the released pump head, which stayed half down to the episode's end.
             p[:, [i, j]] *= HOLD_WEIGHT
             # No part of the holding links reaches more than HOLD_REACH past the asked hold
             # toward the press: the Composite's 35 mm pads, pinching the neck's top with the
@@ -484,6 +493,8 @@ def realise(embodiment: Embodiment, q_start: np.ndarray, patches: np.ndarray, *,
                     out[k] = np.flatnonzero(body == link)[cost[k, body == link].argmin()]
                 for k in sorted(others, key=lambda k: cost[k].min()):
                     free = ~np.isin(body, list(used))
+                    if (free & distal).any():  # a press by a free fingertip or stick, not the palm
+                        free &= distal
                     out[k] = np.flatnonzero(free)[cost[k, free].argmin()]
                     used.add(int(body[out[k]]))
                 return out
@@ -539,6 +550,14 @@ def pokes_only(patches: np.ndarray) -> bool:
     """True when ``patches`` (K, 8) has present patches and none of them squeezes: presses only."""
     present = patches[:, 7] > 0.5
     return bool(present.any()) and not bool(squeezed(patches).any())
+
+
+def holds_and_presses(patches: np.ndarray) -> bool:
+    """True when ``patches`` (K, 8) both squeeze (an opposing pair) and press (a patch
+    without an opposing partner): a hold-and-press, as a bottle held while its pump is pressed."""
+    present = patches[:, 7] > 0.5
+    squeeze = squeezed(patches)
+    return bool(squeeze.any()) and bool((present & ~squeeze).any())
 
 
 def link_points(embodiment: Embodiment, q: np.ndarray, link: int) -> np.ndarray:

@@ -21,7 +21,7 @@ from kite_agents.encoder import ContactEncoder
 from kite_agents.interface import MissingCheckpointError, make_agent
 from kite_agents.labels import (HOLD_PRESS_STANDOFF_MAX, POKE_STANDOFF_MAX, SQUEEZE, STANDOFF_MAX, STANDOFF_RATE,
                                episode_labels)
-from kite_agents.refine import HOLD_REACH, PRESS_FOOTPRINT, covers, finger_chains, pinching_pairs, realise
+from kite_agents.refine import HOLD_REACH, PRESS_FOOTPRINT, assign, covers, finger_chains, pinching_pairs, realise
 from kite_agents.models import load_decoder, load_encoder
 from kite_agents.synthetic import SyntheticIntents
 from kite_agents.train_decoders import report
@@ -506,3 +506,53 @@ def test_a_new_pinch_from_the_start_pose_goes_to_the_thumb():
         _q, _cost, chosen = realise(base.embodiment, obs["qpos"].astype(np.float64), patches)
         assert thumb in body[chosen], f"seed {seed}: {body[chosen]}"
     env.close()
+
+
+def test_a_press_goes_to_a_free_fingertip_or_stick_before_the_palm():
+    """A press (a patch with no opposing partner) is given to a distal link while one is
+    free, even when a palm point lies nearer than a fingertip's penalty for being proximal
+    (the Composite's palm, nearest its pump head for a step, sat on the head for the rest of
+    the episode); a squeeze still takes the nearest link."""
+    points = np.array([[0.0, 0.0, 0.0], [0.04, 0.0, 0.0], [0.0, 0.0, 0.1], [0.0, 0.05, 0.1]])
+    normals = np.tile([0.0, 0.0, -1.0], (4, 1))
+    body = np.array([1, 2, 3, 4])  # 1: palm (proximal), 2-4: fingertips
+    distal = np.array([False, True, True, True])
+    press = np.zeros((MAX_PATCHES, 8))
+    press[0] = [0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 1.0]
+    assert body[assign(points, normals, body, press, distal=distal)[0]] == 2
+    assert body[assign(points, normals, body, press)[0]] == 1  # no distal mask given: nearest
+    squeeze = press.copy()
+    squeeze[1] = [0.0, 0.0, 0.1, 0.0, 0.0, -1.0, 0.0, 1.0]  # an opposing pair
+    assert body[assign(points, normals, body, squeeze, distal=distal)[0]] == 1
+
+
+def test_a_hold_and_press_keeps_the_grasp_it_searched_for_while_the_hand_gets_there():
+    """The deployed decoder searches a new hold-and-press once, then moves on from the
+    configuration it asked for: a fifth of the way there (the servos lag), solving afresh
+    from where the hand is falls back to a nearer pose that realises the grasp 3-5 cm off
+    (the Composite unrolled, its stick away from the pump head), while the decoder's answer
+    stays the searched grasp."""
+    env = gym.make("KITE/BottlePump-Composite-v0", num_points=16, camera_resolution=4)
+    emb = env.unwrapped.embodiment
+    q0 = env.reset(seed=0)[0]["qpos"].astype(np.float64)
+    env.close()
+    grasp = np.zeros((MAX_PATCHES, 8), dtype=np.float32)
+    grasp[0] = [0.006, 0.0, 0.147, 1.0, 0.0, 0.0, 0.0, 1.0]  # a 24 mm neck, squeezed 6 mm
+    grasp[1] = [-0.006, 0.0, 0.147, -1.0, 0.0, 0.0, 0.0, 1.0]
+    grasp[2] = [-0.01, 0.0, 0.175, 0.0, 0.0, 1.0, 0.0, 1.0]  # the head's top
+    grasp[:3, :3] += grasp[:3, 3:6] * HOLD_PRESS_STANDOFF_MAX  # approached from 3 cm, as the labels ask
+    decoder = load_decoder(emb)
+    decoder.readout = lambda z: torch.from_numpy(grasp)[None]  # the intent these patches
+    z = torch.zeros(64)
+    decoder.reset()
+    searched = decoder.decode(q0, z)
+    previous = decoder._previous
+
+    def error(q: np.ndarray, links: np.ndarray) -> float:
+        return float(np.linalg.norm(emb.fk(q[None])[0][0, links] - grasp[:3, :3], axis=1).max())
+
+    assert error(searched, previous[1]) < 0.01  # 5 mm today
+    on_the_way = q0 + 0.2 * (searched - q0)
+    fresh, _cost, links = realise(emb, on_the_way, grasp, previous=previous, pair_search=False)
+    assert error(fresh, links) > 0.03  # 49 mm today
+    assert error(decoder.decode(on_the_way, z), decoder._previous[1]) < 0.01
