@@ -40,7 +40,7 @@ from __future__ import annotations
 import numpy as np
 
 from kite_agents.canonical import canonicalize, empty_patches, shifted
-from kite_agents.refine import squeezed
+from kite_agents.refine import holds_and_presses, squeezed
 
 LOOKAHEAD = 2  # frames (0.1 s at 20 Hz)
 SQUEEZE = 0.006  # m into the surface
@@ -62,9 +62,8 @@ def backed_off(patches: np.ndarray, frames_to_contact: float | None) -> np.ndarr
     # up over a hold 8 cm out is a pose no rigid hand-and-stick can take, and the target
     # robot chose its fingers for that pose.
     squeeze = squeezed(patches)
-    mixed = squeeze.any() and (~squeeze & (patches[:, 7] > 0.5)).any()
     limit = np.where(squeeze, STANDOFF_MAX, POKE_STANDOFF_MAX)
-    if mixed:
+    if holds_and_presses(patches):
         limit[:] = HOLD_PRESS_STANDOFF_MAX
     distance = limit if frames_to_contact is None else np.minimum(limit, STANDOFF_RATE * frames_to_contact)
     out = patches.copy()
