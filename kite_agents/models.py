@@ -22,8 +22,9 @@ from kite_agents.decoder import ActionDecoder
 from kite_agents.encoder import ContactEncoder, IntentReadout
 from kite_agents.interface import MissingCheckpointError
 from kite_agents.policy import IntentPolicy
-from kite_agents.refine import (LIFT_DONE, LIFT_JUMP, LIFT_STEPS, PRESS_DEEPER, across_distance, hover_waypoint,
-                                 holds_and_presses, leading_point, lift_height, lifted, pokes_only, realise)
+from kite_agents.refine import (LIFT_DONE, LIFT_JUMP, LIFT_STEPS, OVER_DESCENT, PRESS_DEEPER, across_distance,
+                                 holds_and_presses, hover_waypoint, leading_point, lift_height, lifted, over_the_hold,
+                                 pokes_only, realise)
 from kite_envs import embodiments
 from kite_envs.embodiments.base import Embodiment
 
@@ -77,6 +78,13 @@ class IntentDecoder:
     farther in than pi asks: pi's asks sit 1-4 mm into the key (its labels 6 mm), and the
     Barrett hand's broad fingertip rested on keys at 12-28 % of their travel until the
     episode's end.
+
+    A hold-and-press whose holding link is still on the wrong side of its hold (it has to
+    go round the object to get there) is asked higher, over the press
+    (:func:`~kite_agents.refine.over_the_hold`), and comes down at most
+    :data:`~kite_agents.refine.OVER_DESCENT` per step once the links are on their sides:
+    sent straight there from the start pose, the Composite's near jaw came down through
+    the pump head and pushed the bottle over.
     """
 
     def __init__(self, embodiment: Embodiment, decoder: ActionDecoder, readout: IntentReadout, digest: str,
@@ -87,6 +95,7 @@ class IntentDecoder:
         self._asked: np.ndarray | None = None  # the present patches asked at the last step routed (not lifted)
         self._lift: tuple[np.ndarray, int, int] | None = None  # (old press patch (8,), its link, steps so far)
         self._command: np.ndarray | None = None  # the configuration the last step asked for
+        self._raised = 0.0  # m: how far the last step raised a hold-and-press (over_the_hold)
 
     def reset(self) -> None:
         """Forget the last step's contact links (call at every episode start)."""
@@ -94,6 +103,7 @@ class IntentDecoder:
         self._asked = None
         self._lift = None
         self._command = None
+        self._raised = 0.0
 
     def route(self, q_t: np.ndarray, patches: np.ndarray) -> np.ndarray:
         """The patches (K, 8) the refinement realises this step for the asked ``patches``:
@@ -112,6 +122,19 @@ class IntentDecoder:
             self._hand_on(present)
             asked = None  # let up: no second lift from the same press
         self._asked = present
+        if self._previous is not None and (holds_and_presses(patches) or self._raised > 0.0):
+            # A holding link on its way round to the far side of the hold goes over the
+            # object; the raise comes down gradually, so the set stays the one the links
+            # were chosen for (refine.covers) and the hand descends onto the hold. It comes
+            # down gradually too when a step's set is no hold-and-press: pi's neck patches
+            # lose their opposition for a step now and then (normals tilted up), and the
+            # Composite's jaws, sent down at once, knocked the pump head.
+            self._raised = max(over_the_hold(self.embodiment, q_t, patches, self._previous[1]),
+                               self._raised - OVER_DESCENT)
+            if self._raised > 0.0:
+                out = patches.copy()
+                out[patches[:, 7] > 0.5, 2] += self._raised
+                return out
         if self._previous is None or not pokes_only(patches):
             return patches
         body = np.asarray(self.embodiment.template.body_ids)

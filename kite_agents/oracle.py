@@ -7,7 +7,8 @@ training does (:mod:`kite_agents.labels`), and at each step feeds E(label) of th
 frame to the target's decoder (with the FK refinement, as ``kite``). pi is bypassed.
 
 The replay waits for the target at the end of each stage of a multi-stage task
-(:meth:`kite_envs.tasks.base.Task.progress`: KeyboardPress's keys): while the target has
+(:meth:`kite_envs.tasks.base.Task.progress`: KeyboardPress's keys, BottlePump's press and
+let-up): while the target has
 completed fewer stages than the source had at the next frame, the frame stays at the last
 one of the stage the target is in, and a target ahead skips to its stage's first frame.
 Replayed by the clock alone, a decoder that took longer over a key than the source's

@@ -85,6 +85,8 @@ HOVER_SLOPE = 0.5  # a press asked this far across from its link is approached t
 HOVER_MAX = 0.02  # m: ... up to this
 PRESS_DEEPER = 0.004  # m: a single press its link is over is asked this much farther in
 HOVER_STEP = 0.02  # m per control step across, at most, on the way to a press asked from afar
+OVER_CLEARANCE = 0.01  # m: a holding link on its way round to the far side of a hold passes this far above the press
+OVER_DESCENT = 0.01  # m per control step: the raise comes down at most this fast
 
 
 def squeezed(patches: np.ndarray) -> np.ndarray:
@@ -606,6 +608,51 @@ def hover_waypoint(lead: np.ndarray, patch: np.ndarray) -> np.ndarray | None:
     if distance > HOVER_STEP:  # on its way, high
         return point - across + across * (HOVER_STEP / distance) + normal * HOVER_MAX
     return point + normal * min(HOVER_MAX, HOVER_SLOPE * distance)
+
+
+def over_the_hold(embodiment: Embodiment, q: np.ndarray, patches: np.ndarray, chosen: np.ndarray) -> float:
+    """How far (m) to raise a hold-and-press ``patches`` (K, 8) this step so that its holding
+    links, at configuration ``q`` (n,), pass over the object instead of through it; ``chosen``
+    (the template point of each present patch, as :func:`realise` returned it last step).
+
+    A holding link is on its way round when its centroid lies on the wrong side of the
+    pinch: less than half the pinch's half-width out from the pinch's centre toward its
+    own patch, horizontally (at the hold's far side, or across it). Then the set is raised until the
+    link's lowest point is :data:`OVER_CLEARANCE` above the press (the object's top, as far
+    as the intent tells); fully at the centre, fading out as the link reaches its side. Sent
+    straight to a pinch across a bottle's neck from the hand's start, 24 cm up and to one
+    side, the Composite's near jaw came down through the pump head and pushed the bottle
+    over. 0 for anything else than a hold-and-press, or when the links are already on
+    their sides."""
+    present = patches[patches[:, 7] > 0.5]
+    if not holds_and_presses(patches) or len(chosen) != len(present):
+        return 0.0
+    squeeze = squeezed(patches)[patches[:, 7] > 0.5]
+    normals = present[:, 3:6]
+    pair = [(i, j) for i in np.flatnonzero(squeeze) for j in np.flatnonzero(squeeze)
+            if i < j and float(normals[i] @ normals[j]) < -0.5]
+    if not pair:
+        return 0.0
+    i, j = pair[0]
+    centre = 0.5 * (present[i, :3] + present[j, :3])
+    top = float(present[~squeeze, 2].max())
+    points = embodiment.fk(np.asarray(q, dtype=np.float64)[None])[0][0]
+    body = np.asarray(embodiment.template.body_ids)
+    raise_by = 0.0
+    for k in (i, j):
+        # Sides across the pinch, horizontally: a policy's normals on a neck tilt up by as much
+        # as 45 degrees, and a jaw right above the bottle then counted as out on its side.
+        out = (present[k, :3] - centre) * np.array([1.0, 1.0, 0.0])
+        half = float(np.linalg.norm(out))
+        if half < 1e-6:
+            continue
+        on = points[body == body[chosen[k]]]
+        side = float((on.mean(axis=0) - centre) @ (out / half))
+        share = float(np.clip((half - side) / (0.5 * half), 0.0, 1.0))
+        # The ask's height minus how far the link's lowest point hangs below its contact point.
+        lowest = present[k, 2] - (points[chosen[k], 2] - on[:, 2].min())
+        raise_by = max(raise_by, share * max(0.0, top + OVER_CLEARANCE - lowest))
+    return raise_by
 
 
 def across_distance(point: np.ndarray, others: np.ndarray, normal: np.ndarray) -> np.ndarray:

@@ -21,7 +21,8 @@ from kite_agents.encoder import ContactEncoder
 from kite_agents.interface import MissingCheckpointError, make_agent
 from kite_agents.labels import (HOLD_PRESS_STANDOFF_MAX, POKE_STANDOFF_MAX, SQUEEZE, STANDOFF_MAX, STANDOFF_RATE,
                                episode_labels)
-from kite_agents.refine import HOLD_REACH, PRESS_FOOTPRINT, assign, covers, finger_chains, pinching_pairs, realise
+from kite_agents.refine import (HOLD_REACH, OVER_CLEARANCE, PRESS_FOOTPRINT, assign, covers, finger_chains, over_the_hold,
+                                pinching_pairs, realise)
 from kite_agents.models import load_decoder, load_encoder
 from kite_agents.synthetic import SyntheticIntents
 from kite_agents.train_decoders import report
@@ -449,6 +450,14 @@ def test_the_oracle_replay_waits_for_the_target_at_each_stage():
     assert source[0] == 0 and source[-1] == 3 and (np.diff(source) >= 0).all()
     assert set(np.diff(source)) <= {0, 1}  # one key at a time
 
+    # BottlePump's stages: the head pressed while held, then let up (the stroke done).
+    env = gym.make("KITE/BottlePump-Composite-v0", num_points=16, camera_resolution=4)
+    agent = make_agent("oracle", env, source="WujiHand")
+    labels, source = agent.source_episode(10_000_000)
+    assert source[0] == 0 and source[-1] == 2
+    pressed = np.flatnonzero(source == 1)
+    assert len(pressed) and (source[:pressed[0]] == 0).all() and (source[pressed[-1] + 1:] == 2).all()
+
 
 def test_a_new_press_goes_to_the_link_that_realises_it_best():
     """A press with no link yet (the episode's first key) is given to the distal link whose
@@ -526,20 +535,50 @@ def test_a_press_goes_to_a_free_fingertip_or_stick_before_the_palm():
     assert body[assign(points, normals, body, squeeze, distal=distal)[0]] == 1
 
 
+def composite_at_a_bottle() -> tuple:
+    """The Composite at BottlePump's start pose (seed 0) and a hold-and-press on a bottle at
+    the origin: its 24 mm neck pinched (squeezed 6 mm) and its pump head's top pressed."""
+    env = gym.make("KITE/BottlePump-Composite-v0", num_points=16, camera_resolution=4)
+    emb = env.unwrapped.embodiment
+    q0 = env.reset(seed=0)[0]["qpos"].astype(np.float64)
+    env.close()
+    grasp = np.zeros((MAX_PATCHES, 8), dtype=np.float32)
+    grasp[0] = [0.006, 0.0, 0.147, 1.0, 0.0, 0.0, 0.0, 1.0]
+    grasp[1] = [-0.006, 0.0, 0.147, -1.0, 0.0, 0.0, 0.0, 1.0]
+    grasp[2] = [-0.01, 0.0, 0.175, 0.0, 0.0, 1.0, 0.0, 1.0]
+    return emb, q0, grasp
+
+
+def test_a_jaw_on_the_far_side_of_a_hold_goes_over_the_object():
+    """A holding link whose way to its patch crosses the pinch (the Composite's near jaw,
+    sent from the start pose to the far side of a bottle's neck, came down through the
+    pump head) is asked over the press first: the hold-and-press is raised until the
+    link's lowest point clears the press; at the grasp, and for a pinch without a press,
+    nothing is raised."""
+    emb, q0, grasp = composite_at_a_bottle()
+    q, _cost, links = realise(emb, q0, grasp)
+    assert over_the_hold(emb, q, grasp, links) == 0.0
+    body = np.asarray(emb.template.body_ids)
+    across = q.copy()
+    across[0] -= 0.08  # the wrist 8 cm toward -x: the jaw that holds the +x side is now on the -x side
+    points = emb.fk(across[None])[0][0]
+    assert points[body == body[links[0]]].mean(axis=0)[0] < 0.0
+    lift = over_the_hold(emb, across, grasp, links)
+    hang = points[links[0], 2] - points[body == body[links[0]], 2].min()  # the jaw below its contact point
+    assert lift == pytest.approx(grasp[2, 2] + OVER_CLEARANCE - (grasp[0, 2] - hang), abs=0.01)
+    assert lift > 0.03
+    pinch = grasp.copy()
+    pinch[2] = 0.0  # a pinch alone (CubePick): its approach is the pinch's own business
+    assert over_the_hold(emb, across, pinch, links[:2]) == 0.0
+
+
 def test_a_hold_and_press_keeps_the_grasp_it_searched_for_while_the_hand_gets_there():
     """The deployed decoder searches a new hold-and-press once, then moves on from the
     configuration it asked for: a fifth of the way there (the servos lag), solving afresh
     from where the hand is falls back to a nearer pose that realises the grasp 3-5 cm off
     (the Composite unrolled, its stick away from the pump head), while the decoder's answer
     stays the searched grasp."""
-    env = gym.make("KITE/BottlePump-Composite-v0", num_points=16, camera_resolution=4)
-    emb = env.unwrapped.embodiment
-    q0 = env.reset(seed=0)[0]["qpos"].astype(np.float64)
-    env.close()
-    grasp = np.zeros((MAX_PATCHES, 8), dtype=np.float32)
-    grasp[0] = [0.006, 0.0, 0.147, 1.0, 0.0, 0.0, 0.0, 1.0]  # a 24 mm neck, squeezed 6 mm
-    grasp[1] = [-0.006, 0.0, 0.147, -1.0, 0.0, 0.0, 0.0, 1.0]
-    grasp[2] = [-0.01, 0.0, 0.175, 0.0, 0.0, 1.0, 0.0, 1.0]  # the head's top
+    emb, q0, grasp = composite_at_a_bottle()
     grasp[:3, :3] += grasp[:3, 3:6] * HOLD_PRESS_STANDOFF_MAX  # approached from 3 cm, as the labels ask
     decoder = load_decoder(emb)
     decoder.readout = lambda z: torch.from_numpy(grasp)[None]  # the intent these patches
@@ -555,4 +594,10 @@ def test_a_hold_and_press_keeps_the_grasp_it_searched_for_while_the_hand_gets_th
     on_the_way = q0 + 0.2 * (searched - q0)
     fresh, _cost, links = realise(emb, on_the_way, grasp, previous=previous, pair_search=False)
     assert error(fresh, links) > 0.03  # 49 mm today
-    assert error(decoder.decode(on_the_way, z), decoder._previous[1]) < 0.01
+    kept = decoder.decode(on_the_way, z)
+    # On the way a jaw may still have to go round the neck: then the whole set is asked
+    # higher (over_the_hold), the same grasp shifted up.
+    routed = decoder._previous[0]
+    lift = routed[:, 2] - grasp[:3, 2]
+    assert np.allclose(routed[:, :2], grasp[:3, :2]) and np.allclose(lift, lift[0])
+    assert float(np.linalg.norm(emb.fk(kept[None])[0][0, decoder._previous[1]] - routed, axis=1).max()) < 0.015

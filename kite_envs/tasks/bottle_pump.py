@@ -132,6 +132,13 @@ class BottlePump(Task):
         self._stroke = "ready"
         self._lapse, self._was_held = 0, False
 
+    def progress(self) -> int:
+        """Stages of the stroke completed, as of the last :meth:`evaluate`: 0 until the head is
+        pressed >= 80 % while held, 1 until it is let back up, 2 once the stroke is done. A stroke
+        broken off starts again at 0, so a replay waiting for a slower robot waits at the source's
+        press (holding and pressing) and then at its let-up."""
+        return {"pressed": 1, "done": 2}.get(self._stroke, 0)
+
     def feature_geoms(self, model: mujoco.MjModel) -> list[np.ndarray]:
         return [self._head_geoms]
 
