@@ -96,6 +96,13 @@ def squeezed(patches: np.ndarray) -> np.ndarray:
     return present & ((cos < -0.5) & present[None]).any(axis=1)
 
 
+def opposing_pairs(normals: np.ndarray) -> list[tuple[int, int]]:
+    """Index pairs (i < j) of ``normals`` (P, 3) more than 120 deg apart: the pinches of a set
+    (the rule :func:`squeezed` applies)."""
+    return [(i, j) for i in range(len(normals)) for j in range(i + 1, len(normals))
+            if float(normals[i] @ normals[j]) < -0.5]
+
+
 def closing_directions(embodiment: Embodiment, q: np.ndarray) -> np.ndarray:
     """(T, 3) unit direction each template point moves when the hand joints close a little
     from ``q`` toward the hand's grasp-synergy posture (:mod:`kite_envs.experts.postures`)."""
@@ -322,8 +329,7 @@ def realise(embodiment: Embodiment, q_start: np.ndarray, patches: np.ndarray, *,
     want_p = patches[present, :3].astype(np.float64)
     want_n = patches[present, 3:6].astype(np.float64)
     pokes = present & ~squeezed(patches)  # a squeeze's other links may wrap around the object
-    pairs = [(i, j) for i in range(len(want_p)) for j in range(i + 1, len(want_p))
-             if float(want_n[i] @ want_n[j]) < -0.5]  # opposing pairs, indices among the present
+    pairs = opposing_pairs(want_n)  # indices among the present
     poke_p, poke_n = patches[pokes, :3].astype(np.float64), patches[pokes, 3:6].astype(np.float64)
 
     closing = closing_directions(embodiment, embodiment.clip(q_start)) if squeezed(patches).any() else None
@@ -628,9 +634,7 @@ def over_the_hold(embodiment: Embodiment, q: np.ndarray, patches: np.ndarray, ch
     if not holds_and_presses(patches) or len(chosen) != len(present):
         return 0.0
     squeeze = squeezed(patches)[patches[:, 7] > 0.5]
-    normals = present[:, 3:6]
-    pair = [(i, j) for i in np.flatnonzero(squeeze) for j in np.flatnonzero(squeeze)
-            if i < j and float(normals[i] @ normals[j]) < -0.5]
+    pair = opposing_pairs(present[:, 3:6])
     if not pair:
         return 0.0
     i, j = pair[0]
