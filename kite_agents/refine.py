@@ -370,6 +370,14 @@ def realise(embodiment: Embodiment, q_start: np.ndarray, patches: np.ndarray, *,
             chosen[r] = on[int(np.argmin(np.where(over, height, np.inf)))] if over.any() else on[int(np.argmin(across))]
         return chosen
 
+    link_flags = np.zeros(int(body.max()) + 1, dtype=bool)
+
+    def on_links(links: np.ndarray) -> np.ndarray:
+        # (T,) bool: template points on ``links`` (np.isin sorts; this runs per IK residual)
+        link_flags[:] = False
+        link_flags[links] = True
+        return link_flags[body]
+
     def residual(points: np.ndarray, normals: np.ndarray, chosen: np.ndarray) -> np.ndarray:
         p = points[:, chosen] - want_p
         parts_extra: list[np.ndarray] = []
@@ -400,7 +408,7 @@ def realise(embodiment: Embodiment, q_start: np.ndarray, patches: np.ndarray, *,
             # No part of the holding links reaches more than HOLD_REACH past the asked hold
             # toward the press: the Composite's 35 mm pads, pinching the neck's top with the
             # fingers down, closed on the pump head above it.
-            holders = np.isin(body, body[chosen[[i, j]]])
+            holders = on_links(body[chosen[[i, j]]])
             reach = (points[:, holders] - want_p[[i, j]].mean(axis=0)) @ slide_toward  # (B, H) m toward the press
             parts_extra.append(CLEAR_WEIGHT * np.maximum(0.0, reach - HOLD_REACH))
         n = NORMAL_WEIGHT * (normals[:, chosen] + want_n)
@@ -410,7 +418,7 @@ def realise(embodiment: Embodiment, q_start: np.ndarray, patches: np.ndarray, *,
         # A squeeze's fingers reach down past a press above the hold (the bottle's neck under
         # its pump head): their whole chains are left free too, not only their contact links.
         free_bodies = np.concatenate([body[chosen], *(chains[int(body[chosen[k]])] for k in squeeze_rows)])
-        margin = np.where(np.isin(body, free_bodies), -np.inf, CLEARANCE)
+        margin = np.where(on_links(free_bodies), -np.inf, CLEARANCE)
         offset = points[:, None] - poke_p[None, :, None]  # (B, P, T, 3)
         height = (offset * poke_n[None, :, None]).sum(-1)
         across = np.linalg.norm(offset - height[..., None] * poke_n[None, :, None], axis=-1)
@@ -420,7 +428,7 @@ def realise(embodiment: Embodiment, q_start: np.ndarray, patches: np.ndarray, *,
         if len(pairs):
             # Between the two contacts of a pinch lies the object: other links stay out of
             # the cylinder joining them (radius half their distance, plus SQUEEZE_CLEARANCE).
-            free = points[:, ~np.isin(body, body[chosen])]  # (B, T', 3)
+            free = points[:, ~on_links(body[chosen])]  # (B, T', 3)
             for i, j in pairs:
                 axis = want_p[j] - want_p[i]
                 length2 = float(axis @ axis)

@@ -136,6 +136,17 @@ def test_fk_matches_mj_kinematics(robot):
     np.testing.assert_allclose(np.linalg.norm(normals, axis=-1), 1.0, atol=1e-9)
 
 
+def test_fk_is_the_same_one_configuration_at_a_time_and_batched(robot):
+    # small batches take MuJoCo's kinematics, large ones the vectorised tree: one answer
+    from kite_envs.embodiments.base import SMALL_BATCH
+    q = robot.sample_q(np.random.default_rng(3), SMALL_BATCH + 1)
+    batched_points, batched_normals = robot.fk(q)
+    for i in range(len(q)):
+        points, normals = robot.fk(q[i:i + 1])
+        np.testing.assert_allclose(points[0], batched_points[i], atol=1e-12)
+        np.testing.assert_allclose(normals[0], batched_normals[i], atol=1e-12)
+
+
 def test_fk_torch_matches_numpy_and_has_gradients(robot):
     import torch
     q = robot.sample_q(np.random.default_rng(1), 64)

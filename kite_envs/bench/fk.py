@@ -76,6 +76,11 @@ def measure(embodiment: Embodiment, batch: int = 2048, error_configs: int = 1000
     jac_q = q[: embodiment.num_joints + 1]
     jac_batched = _rate(lambda: embodiment.fk(jac_q), 1, min_seconds)
     jac_loop = _rate(lambda: reference_fk(embodiment, jac_q), 1, min_seconds)
+    # one configuration (the refinement's line search): fk takes mj_kinematics below
+    # SMALL_BATCH configurations; the tree's time for it is the reason
+    one_q = q[:1]
+    one = _rate(lambda: embodiment.fk(one_q), 1, min_seconds)
+    one_tree = _rate(lambda: embodiment._fk_batched(one_q), 1, min_seconds)
     return {
         "embodiment": embodiment.name,
         "actuated_joints": embodiment.num_joints,
@@ -90,6 +95,8 @@ def measure(embodiment: Embodiment, batch: int = 2048, error_configs: int = 1000
         "speedup_vs_loop": batched / loop,
         "ik_jacobian_ms": 1e3 / jac_batched,
         "ik_jacobian_loop_ms": 1e3 / jac_loop,
+        "fk_one_config_ms": 1e3 / one,
+        "fk_one_config_tree_ms": 1e3 / one_tree,
     }
 
 
@@ -130,4 +137,6 @@ def format_table(rows: list[dict[str, Any]]) -> str:
                  f"{rows[0]['error_configs']} random configurations; joints = actuated, model = all joints)")
     lines.append("expert IK Jacobian (FK of n+1 configurations), batched vs loop: " + ", ".join(
         f"{r['embodiment']} {r['ik_jacobian_ms']:.2f} vs {r['ik_jacobian_loop_ms']:.2f} ms" for r in rows))
+    lines.append("one configuration, fk (through mj_kinematics) vs the batched tree: " + ", ".join(
+        f"{r['embodiment']} {r['fk_one_config_ms']:.3f} vs {r['fk_one_config_tree_ms']:.3f} ms" for r in rows))
     return "\n".join(lines)

@@ -30,6 +30,11 @@ from kite_envs.kinematics import KinematicTree
 from kite_envs.template import SurfaceTemplate, build_template
 
 _CHUNK = 2048  # configurations per FK block: keeps temporaries in cache
+# At most this many configurations go through MuJoCo's own kinematics, one at a time: the
+# batched tree's cost is mostly per body, nearly independent of the batch (0.4-0.6 ms for
+# one hand configuration against 0.05-0.1 ms through mj_kinematics), and the test-time
+# refinement's line search evaluates one configuration at a time. Past a few, the tree wins.
+SMALL_BATCH = 4
 
 
 class Embodiment:
@@ -84,6 +89,7 @@ class Embodiment:
         self.template: SurfaceTemplate = build_template(model, hand_bodies, template_size)
         self._tree = KinematicTree(model, np.unique(self.template.body_ids))
         self._segments = self._template_segments()
+        self._fk_data: mujoco.MjData | None = None  # for the one-by-one FK of small batches
         self._moves = self._moves_matrix()
 
     # ----------------------------------------------------------------- description
@@ -155,19 +161,47 @@ class Embodiment:
         if isinstance(q, np.ndarray):
             q = np.asarray(q, dtype=np.float64)
             self._check_q(q, batched=True)
-            batch, size = q.shape[0], len(self.template)
-            points = np.empty((batch, size, 3))
-            normals = np.empty((batch, size, 3))
-            for start in range(0, batch, _CHUNK):
-                block = slice(start, start + _CHUNK)
-                poses = self._tree.body_poses(self.full_qpos(q[block]))
-                for body, span, lift_points, lift_normals in self._segments:
-                    rot, pos = poses[body]
-                    n = rot.shape[0]
-                    affine = np.concatenate([rot.reshape(n, 9), pos], axis=1)
-                    np.matmul(affine, lift_points, out=points[block, span].reshape(n, -1))
-                    np.matmul(affine[:, :9], lift_normals, out=normals[block, span].reshape(n, -1))
-            return points, normals
+            if q.shape[0] <= SMALL_BATCH:
+                return self._fk_one_by_one(q)
+            return self._fk_batched(q)
+        return self._fk_torch(q)
+
+    def _fk_batched(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Template FK of (B, n) float64 configurations through the vectorised tree."""
+        batch, size = q.shape[0], len(self.template)
+        points = np.empty((batch, size, 3))
+        normals = np.empty((batch, size, 3))
+        for start in range(0, batch, _CHUNK):
+            block = slice(start, start + _CHUNK)
+            poses = self._tree.body_poses(self.full_qpos(q[block]))
+            for body, span, lift_points, lift_normals in self._segments:
+                rot, pos = poses[body]
+                n = rot.shape[0]
+                affine = np.concatenate([rot.reshape(n, 9), pos], axis=1)
+                np.matmul(affine, lift_points, out=points[block, span].reshape(n, -1))
+                np.matmul(affine[:, :9], lift_normals, out=normals[block, span].reshape(n, -1))
+        return points, normals
+
+    def _fk_one_by_one(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Template FK of a few (B, n) float64 configurations through ``mj_kinematics``."""
+        if self._fk_data is None:
+            self._fk_data = mujoco.MjData(self.model)
+        data, bodies = self._fk_data, self.template.body_ids
+        full = self.full_qpos(q)
+        rot = np.empty((len(q), len(bodies), 9))
+        pos = np.empty((len(q), len(bodies), 3))
+        for i, qpos in enumerate(full):
+            data.qpos[:] = qpos
+            mujoco.mj_kinematics(self.model, data)
+            rot[i] = data.xmat[bodies]
+            pos[i] = data.xpos[bodies]
+        rot = rot.reshape(len(q), len(bodies), 3, 3)
+        points = np.einsum("btij,tj->bti", rot, self.template.points) + pos
+        normals = np.einsum("btij,tj->bti", rot, self.template.normals)
+        return points, normals
+
+    def _fk_torch(self, q: Any) -> tuple[Any, Any]:
+        """Template FK of a (B, n) tensor through the tree, differentiable."""
         import torch
 
         if not isinstance(q, torch.Tensor):
