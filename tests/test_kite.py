@@ -142,6 +142,23 @@ def test_missing_policy_names_the_training_command(tmp_path, monkeypatch):
         make_agent("kite", env, source="Gripper")
 
 
+def test_every_shipped_policy_loads_against_the_shipped_encoder(monkeypatch, tmp_path):
+    # the grid's three and the matrix's (float16) policies: each one's z means what E's does
+    from kite_agents.models import load_policy
+    monkeypatch.setenv("KITE_DATA_DIR", str(tmp_path))  # the package's files only
+    _encoder, _readout, digest = load_encoder()
+    shipped = sorted(Path(checkpoints.SHIPPED_DIR).glob("policy-*.safetensors"))
+    plain = [p for p in shipped if "finetuned" not in p.name]
+    assert {p.name for p in plain} >= {"policy-CubePick-Gripper.safetensors",
+                                       "policy-KeyboardPress-WujiHand.safetensors",
+                                       "policy-BottlePump-WujiHand.safetensors"}
+    for path in plain:
+        task, source = path.stem.split("-")[1:3]
+        policy, meta, _ = load_policy(task, source, digest)
+        assert (meta["task"], meta["source"]) == (task, source)
+        assert all(p.dtype == torch.float32 for p in policy.parameters())  # float16 files load as float32
+
+
 def test_missing_few_shot_policy_names_its_fine_tuning_command():
     env = gym.make("KITE/BottlePump-AllegroHand-v0")
     with pytest.raises(MissingCheckpointError, match="kite-train policy --task BottlePump --source WujiHand "
