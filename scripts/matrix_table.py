@@ -1,0 +1,73 @@
+"""Pool one agent's matrix cells from several results files into one table.
+
+The matrix (every ordered pair of built-ins) is run a source at a time while the
+policies of its (task, source) pairs are trained, so one agent's matrix cells lie in
+several ``kite-eval`` results files (the grid's cells in its 100-episode file). This
+takes every cell of ``--agent`` from the files given, the first ``--episodes`` seeds of
+each (the matrix's 10 of a 100-episode grid cell: the same evaluation seeds), and prints
+a Markdown table (per source -> target, per task pooled, overall) with Wilson 95 %
+intervals, and how many of the matrix's cells it covers.
+
+    python scripts/matrix_table.py --agent kite --episodes 10 docs/bench/kite-grid-100.json \
+        docs/bench/kite-matrix/*.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import gymnasium as gym
+
+import kite_envs  # noqa: F401  (registers the ids)
+from kite_agents.evaluation.results import wilson_interval
+
+
+def matrix_cells() -> list[tuple[str, str, str]]:
+    """(task, source, target) of the matrix: every ordered pair of distinct registered built-ins."""
+    robots: dict[str, list[str]] = {}
+    for env_id in sorted(i for i in gym.registry if i.startswith("KITE/")):
+        task, robot = env_id.split("/")[1].rsplit("-v", 1)[0].split("-")
+        robots.setdefault(task, []).append(robot)
+    return [(t, s, g) for t, rs in robots.items() for s in rs for g in rs if s != g]
+
+
+def rate(successes: int, episodes: int) -> str:
+    lo, hi = wilson_interval(successes, episodes)
+    return f"{100 * successes / episodes:.0f} % [{100 * lo:.0f}-{100 * hi:.0f}] {successes}/{episodes}"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("results", nargs="+", type=Path)
+    parser.add_argument("--agent", default="kite")
+    parser.add_argument("--episodes", type=int, default=10, help="first seeds taken from each cell")
+    args = parser.parse_args()
+    wanted = set(matrix_cells())
+    found: dict[tuple[str, str, str], list[bool]] = {}
+    for path in args.results:
+        doc = json.loads(path.read_text())
+        for cell in doc["cells"]:
+            key = (cell["task"], cell["source"], cell["target"])
+            if cell["agent"] != args.agent or key not in wanted or key in found:
+                continue
+            episodes = sorted(cell["episodes"], key=lambda e: e["seed"])[:args.episodes]
+            if len(episodes) == args.episodes:
+                found[key] = [bool(e["success"]) for e in episodes]
+    print(f"{args.agent}: {len(found)} of {len(wanted)} matrix cells, first {args.episodes} evaluation seeds each\n")
+    print("| task | source → target | success |\n|---|---|---|")
+    for key in sorted(found):
+        print(f"| {key[0]} | {key[1]} → {key[2]} | {rate(sum(found[key]), len(found[key]))} |")
+    print("\n| pooled | cells | success |\n|---|---|---|")
+    for task in sorted({k[0] for k in found}):
+        outcomes = [o for k, v in found.items() if k[0] == task for o in v]
+        print(f"| {task} | {sum(k[0] == task for k in found)} of {sum(k[0] == task for k in wanted)} | "
+              f"{rate(sum(outcomes), len(outcomes))} |")
+    outcomes = [o for v in found.values() for o in v]
+    if outcomes:
+        print(f"| all | {len(found)} of {len(wanted)} | {rate(sum(outcomes), len(outcomes))} |")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,101 @@
+"""Train the intent policy pi of every (task, source) the matrix needs, one after another.
+
+The grid needs three policies (CubePick from the Gripper, KeyboardPress and BottlePump
+from the WujiHand); the matrix (every ordered pair of built-ins) needs one per (task,
+source): 20, of which the grid's three ship already. This runs ``kite-train policy`` for
+each one still missing from ``--out``, logs its wall time, and with ``--ship`` copies the
+finished ones into the package's checkpoint folder in float16 (half the size: 17 policies
+at 0.38 MB keep the shipped checkpoints under the issue's 20 MB).
+
+    python scripts/train_matrix_policies.py --out ~/.local/share/kite/matrix-policies
+    python scripts/train_matrix_policies.py --out DIR --ship        # copy the finished ones in
+
+Each policy takes 10-20 min on one core (recording the source's demonstrations with the
+scripted expert, then 3000 gradient steps), so all 17 take hours: the script resumes
+where it stopped (a policy already in ``--out`` is skipped).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import gymnasium as gym
+
+import kite_envs  # noqa: F401  (registers the ids)
+from kite_agents import checkpoints
+
+SHIPPED = Path(__file__).resolve().parents[1] / "kite_agents" / "checkpoints"
+
+
+TASK_ORDER = ("KeyboardPress", "CubePick", "BottlePump")  # the tasks kite does best first
+
+
+def matrix_pairs() -> list[tuple[str, str]]:
+    """(task, source) for every registered built-in env id, KeyboardPress first."""
+    pairs = []
+    for env_id in sorted(i for i in gym.registry if i.startswith("KITE/")):
+        task, robot = env_id.split("/")[1].rsplit("-v", 1)[0].split("-")
+        pairs.append((task, robot))
+    return sorted(pairs, key=lambda p: (TASK_ORDER.index(p[0]) if p[0] in TASK_ORDER else len(TASK_ORDER), p[1]))
+
+
+def ship(out: Path) -> list[str]:
+    """Copy every policy in ``out`` that the package lacks into it, in float16."""
+    import torch
+
+    from kite_agents.policy import IntentPolicy
+
+    shipped = []
+    for task, source in matrix_pairs():
+        name = checkpoints.policy_file(task, source)
+        if (SHIPPED / name).exists() or not (out / name).exists():
+            continue
+        groups, meta, _digest = checkpoints.load(out / name)
+        policy = IntentPolicy(int(meta["num_features"]), anchored=bool(meta.get("anchored", False)))
+        policy.load_state_dict(groups["policy"])
+        checkpoints.save(SHIPPED, name, {"policy": policy}, meta, dtype=torch.float16)
+        shipped.append(name)
+    return shipped
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", required=True, help="folder for the trained policies (resumable)")
+    parser.add_argument("--demos", type=int, default=400)
+    parser.add_argument("--ship", action="store_true", help="copy the finished ones into the package, float16")
+    parser.add_argument("--only", nargs="*", metavar="TASK:SOURCE", help="train just these pairs")
+    args = parser.parse_args()
+    out = Path(args.out).expanduser()
+    if args.ship:
+        for name in ship(out):
+            print(f"shipped {name}")
+        return 0
+    out.mkdir(parents=True, exist_ok=True)
+    log = out / "times.jsonl"
+    wanted = matrix_pairs()
+    if args.only:
+        wanted = [tuple(p.split(":")) for p in args.only]
+    for task, source in wanted:
+        name = checkpoints.policy_file(task, source)
+        if (SHIPPED / name).exists() or (out / name).exists():
+            continue
+        start = time.perf_counter()
+        cmd = ["kite-train", "policy", "--task", task, "--source", source, "--demos", str(args.demos),
+               "--out", str(out)]
+        print(" ".join(cmd), flush=True)
+        rc = subprocess.call(cmd)
+        seconds = time.perf_counter() - start
+        with log.open("a") as f:
+            f.write(json.dumps({"task": task, "source": source, "demos": args.demos, "rc": rc,
+                                "seconds": round(seconds, 1)}) + "\n")
+        print(f"{task} {source}: rc {rc}, {seconds:.0f} s", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
