@@ -159,6 +159,12 @@ def test_every_shipped_policy_loads_against_the_shipped_encoder(monkeypatch, tmp
         assert all(p.dtype == torch.float32 for p in policy.parameters())  # float16 files load as float32
 
 
+def test_shipped_checkpoints_stay_within_20_mb():
+    # the budget for what `pip install` carries (decoders, E, every shipped pi)
+    total = sum(p.stat().st_size for p in Path(checkpoints.SHIPPED_DIR).glob("*.safetensors"))
+    assert 0 < total <= 20 * 1024 * 1024, f"{total / 2**20:.1f} MB of shipped checkpoints"
+
+
 def test_missing_few_shot_policy_names_its_fine_tuning_command():
     env = gym.make("KITE/BottlePump-AllegroHand-v0")
     with pytest.raises(MissingCheckpointError, match="kite-train policy --task BottlePump --source WujiHand "
