@@ -67,6 +67,11 @@ def main() -> None:
     outcomes = [o for v in found.values() for o in v]
     if outcomes:
         print(f"| all | {len(found)} of {len(wanted)} | {rate(sum(outcomes), len(outcomes))} |")
+    print("\n| task | source | cells | success |\n|---|---|---|---|")
+    for task, source in sorted({k[:2] for k in found}):
+        outcomes = [o for k, v in found.items() if k[:2] == (task, source) for o in v]
+        print(f"| {task} | {source} | {sum(k[:2] == (task, source) for k in found)} | "
+              f"{rate(sum(outcomes), len(outcomes))} |")
 
 
 if __name__ == "__main__":
