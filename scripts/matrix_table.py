@@ -18,19 +18,8 @@ import argparse
 import json
 from pathlib import Path
 
-import gymnasium as gym
-
-import kite_envs  # noqa: F401  (registers the ids)
+from kite_agents.evaluation.cells import matrix_cells
 from kite_agents.evaluation.results import wilson_interval
-
-
-def matrix_cells() -> list[tuple[str, str, str]]:
-    """(task, source, target) of the matrix: every ordered pair of distinct registered built-ins."""
-    robots: dict[str, list[str]] = {}
-    for env_id in sorted(i for i in gym.registry if i.startswith("KITE/")):
-        task, robot = env_id.split("/")[1].rsplit("-v", 1)[0].split("-")
-        robots.setdefault(task, []).append(robot)
-    return [(t, s, g) for t, rs in robots.items() for s in rs for g in rs if s != g]
 
 
 def rate(successes: int, episodes: int) -> str:
@@ -44,7 +33,7 @@ def main() -> None:
     parser.add_argument("--agent", default="kite")
     parser.add_argument("--episodes", type=int, default=10, help="first seeds taken from each cell")
     args = parser.parse_args()
-    wanted = set(matrix_cells())
+    wanted = {(cell.task, cell.source, cell.target) for cell in matrix_cells()}
     found: dict[tuple[str, str, str], list[bool]] = {}
     for path in args.results:
         doc = json.loads(path.read_text())

@@ -24,23 +24,16 @@ import sys
 import time
 from pathlib import Path
 
-import gymnasium as gym
-
-import kite_envs  # noqa: F401  (registers the ids)
 from kite_agents import checkpoints
+from kite_agents.evaluation.cells import matrix_cells
 
-SHIPPED = Path(__file__).resolve().parents[1] / "kite_agents" / "checkpoints"
-
-
+SHIPPED = checkpoints.SHIPPED_DIR
 TASK_ORDER = ("KeyboardPress", "CubePick", "BottlePump")  # the tasks kite does best first
 
 
 def matrix_pairs() -> list[tuple[str, str]]:
-    """(task, source) for every registered built-in env id, KeyboardPress first."""
-    pairs = []
-    for env_id in sorted(i for i in gym.registry if i.startswith("KITE/")):
-        task, robot = env_id.split("/")[1].rsplit("-v", 1)[0].split("-")
-        pairs.append((task, robot))
+    """(task, source) of every matrix cell (``kite-eval --matrix``'s), KeyboardPress first."""
+    pairs = {(cell.task, cell.source) for cell in matrix_cells()}
     return sorted(pairs, key=lambda p: (TASK_ORDER.index(p[0]) if p[0] in TASK_ORDER else len(TASK_ORDER), p[1]))
 
 
