@@ -140,6 +140,25 @@ def farthest_point_indices(points: np.ndarray, count: int) -> np.ndarray:
     return chosen
 
 
+def geom_corners(model: mujoco.MjModel, g: int) -> np.ndarray:
+    """(k, 3) points where geom ``g`` reaches farthest, in its geom frame (m): a box's 8
+    corners, a mesh's vertices, a cylinder's two rims (16 points each). A round geom
+    (sphere, capsule, ellipsoid) has none: its surface samples approach its extremes
+    smoothly, while a flat face's samples stop short of its edges by up to their spacing."""
+    kind = int(model.geom_type[g])
+    s = model.geom_size[g]
+    if kind == _G.mjGEOM_BOX:
+        signs = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], dtype=np.float64)
+        return signs * s
+    if kind == _G.mjGEOM_MESH:
+        return _mesh(model, g)[0]
+    if kind == _G.mjGEOM_CYLINDER:
+        phi = np.linspace(0.0, 2 * np.pi, 16, endpoint=False)
+        rim = np.stack([s[0] * np.cos(phi), s[0] * np.sin(phi)], axis=1)
+        return np.concatenate([np.c_[rim, np.full(len(phi), z)] for z in (-s[1], s[1])])
+    return np.zeros((0, 3))
+
+
 def _surface_area(model: mujoco.MjModel, g: int) -> float:
     kind = int(model.geom_type[g])
     s = model.geom_size[g]

@@ -110,3 +110,31 @@ def test_the_docs_corpus_lists_these_files_with_these_options(tmp_path):
     for name, (file, options, *_rest) in CORPUS.items():
         assert listed[name] == (DATA / file, options)
     assert {"TwoJawClosed", "TriMinusZ"} <= set(listed)
+
+
+def test_the_pr2_press_keeps_its_pad_corners_off_the_neighbouring_keys(corpus):
+    # The PR2's fingertip pads are flat boxes; their surface samples stop short of the
+    # edges, so the template's pressing face looked narrower than the box is: a corner
+    # reached 11.3 mm from the face's centre, where a neighbouring key cap begins 11.55 mm
+    # out (19.05 mm pitch, 7.5 mm half cap), and pressed it (4 of seeds 0-9 failed so).
+    from kite_envs.experts import postures
+    from kite_envs.experts.press import CLEAR_MARGIN
+    from kite_envs.tasks.keyboard_press import CAP_HALF, TRAVEL
+
+    robot, radius, depth = corpus["Pr2Gripper"], CAP_HALF[0] + CLEAR_MARGIN, TRAVEL + 0.001
+    q, face, _ = postures._press_search(robot, radius)  # the template alone
+    assert postures.corner_clearance(robot, q, face, radius)[0] < 0.0
+    posture = postures.press_posture(robot, radius, depth)
+    clearance, reach = postures.corner_clearance(robot, posture.q, posture.face, radius)
+    assert clearance >= depth and reach <= radius
+    env = gym.make("KITE/KeyboardPress-Pr2Gripper-v0", num_points=64)
+    expert = kite_envs.make_expert(env)
+    for seed in range(4):  # seed 1 pressed a neighbour before
+        obs, info = env.reset(seed=seed)
+        expert.reset()
+        done = False
+        while not done:
+            obs, _, terminated, truncated, info = env.step(expert.act(obs))
+            done = terminated or truncated
+        assert info["is_success"], (seed, info.get("failure_reason"))
+    env.close()

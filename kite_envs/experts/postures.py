@@ -2,9 +2,10 @@
 
 - ``closed``: the grasp synergy's end, fingertips drawn towards the palm (coordinate search);
 - ``open``: the rest pose, fingers straight and jaws open;
-- ``press_posture(clear_radius)``: a pose in which one pressing face sticks out below
+- ``press_posture(clear_radius, depth)``: a pose in which one pressing face sticks out below
   every template point farther than ``clear_radius`` (horizontally) from the face's
-  centre, by up to 5 cm. The search runs over the hand joints and, for a robot whose
+  centre, by up to 5 cm, and below every corner of the collision geoms that far out by at
+  least ``depth`` when it can. The search runs over the hand joints and, for a robot whose
   joints alone cannot make such a face (a parallel jaw's pads are wider than a key), over
   a tilt of the wrist (roll and pitch within +-0.6 rad).
 
@@ -17,14 +18,18 @@ from dataclasses import dataclass
 from functools import lru_cache
 from typing import Callable
 
+import mujoco
 import numpy as np
 
 from kite_envs.embodiments.base import Embodiment
 from kite_envs.experts.ik import WRIST, coordinate_search
+from kite_envs.template import collision_geoms, geom_corners
 
 PRESS_FACE = 0.001  # m: template points this close to the lowest one form the pressing face
 PRESS_CLEARANCE = 0.05  # m: clearance beyond which a press posture is not improved
 WRIST_TILT = 0.6  # rad: largest wrist roll/pitch a press posture may use
+NARROWINGS = 5  # re-searches for a narrower face when the geoms' corners reach too far
+NARROWING_STEP = 0.0005  # m: the least a re-search narrows the face by
 
 
 @dataclass(frozen=True)
@@ -116,10 +121,58 @@ def press_score(clear_radius: float) -> Callable[[np.ndarray], np.ndarray]:
     return score
 
 
+def corner_points(embodiment: Embodiment, q: np.ndarray) -> np.ndarray:
+    """(k, 3) world-frame corners (m) of the robot's collision geoms at configuration ``q``
+    (:func:`kite_envs.template.geom_corners`: what the surface template can miss)."""
+    model = embodiment.model
+    data = mujoco.MjData(model)
+    data.qpos[:] = embodiment.full_qpos(q)
+    mujoco.mj_kinematics(model, data)
+    out = [geom_corners(model, g) @ data.geom_xmat[g].reshape(3, 3).T + data.geom_xpos[g]
+           for g in collision_geoms(model, set(embodiment.template.body_ids.tolist()))]
+    return np.concatenate(out) if out else np.zeros((0, 3))
+
+
+def corner_clearance(embodiment: Embodiment, q: np.ndarray, face: np.ndarray,
+                     clear_radius: float) -> tuple[float, float]:
+    """(clearance, reach), m, of the collision geoms' corners at ``q`` around the pressing
+    face ``face`` (template indices): how far the lowest corner farther than
+    ``clear_radius`` (horizontally) from the face's centre stays above the face (inf if
+    none), and how far (horizontally) the corners as low as the face reach."""
+    points = embodiment.fk(q[None])[0][0]
+    centre, low = points[face].mean(axis=0), points[:, 2].min()
+    corners = corner_points(embodiment, q)
+    horizontal = np.linalg.norm(corners[:, :2] - centre[:2], axis=1)
+    beyond = corners[horizontal > clear_radius, 2]
+    clearance = float(beyond.min() - low) if beyond.size else float("inf")
+    level = horizontal[corners[:, 2] <= low + PRESS_FACE]
+    return clearance, float(level.max()) if level.size else 0.0
+
+
 @lru_cache(maxsize=None)
-def press_posture(embodiment: Embodiment, clear_radius: float) -> PressPosture:
+def press_posture(embodiment: Embodiment, clear_radius: float, depth: float = 0.0) -> PressPosture:
     """The pressing pose of ``embodiment`` for parts ``clear_radius`` (m) from their
-    neighbours (cached)."""
+    neighbours, to be pushed ``depth`` (m) below the neighbours' tops (cached).
+
+    The search scores the surface template; a flat pad's template points stop short of
+    its edges, so the pose found is then checked against the collision geoms' corners
+    (:func:`corner_clearance`). While a corner beyond the radius would come within
+    ``depth`` of the neighbours, the search runs again for a face narrower by as much as
+    the corners reach past the radius (at most :data:`NARROWINGS` times).
+    """
+    radius = clear_radius
+    for _ in range(NARROWINGS + 1):
+        q, face, clearance = _press_search(embodiment, radius)
+        corners, reach = corner_clearance(embodiment, q, face, clear_radius)
+        clearance = min(clearance, corners)
+        if clearance >= depth:
+            break
+        radius -= max(reach - clear_radius, NARROWING_STEP)
+    return PressPosture(q, face, clearance)
+
+
+def _press_search(embodiment: Embodiment, clear_radius: float) -> tuple[np.ndarray, np.ndarray, float]:
+    """Coordinate search of :func:`press_score` over the template: (q, face, score)."""
     score = press_score(clear_radius)
     hand = np.arange(6, embodiment.num_joints)
     q = coordinate_search(embodiment, rest_pose(embodiment), score, hand)
@@ -130,4 +183,4 @@ def press_posture(embodiment: Embodiment, clear_radius: float) -> PressPosture:
         q = coordinate_search(embodiment, q, score, np.r_[3, 4, hand], bounds=bounds)
         points = embodiment.fk(q[None])[0]
     face = np.flatnonzero(press_face(points)[0])
-    return PressPosture(q, face, float(score(points)[0]))
+    return q, face, float(score(points)[0])

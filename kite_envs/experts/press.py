@@ -28,7 +28,7 @@ def press_plan(embodiment: Embodiment, goals: list[PressGoal]) -> list[Waypoint]
     """Waypoints pressing ``goals`` one after the other (a single goal is a sequence of one)."""
     plan: list[Waypoint] = []
     for index, goal in enumerate(goals):
-        posture = press_posture(embodiment, round(goal.radius + CLEAR_MARGIN, 6))
+        posture = press_posture(embodiment, round(goal.radius + CLEAR_MARGIN, 6), round(goal.travel, 6))
         q = turn(posture.q, (goal.yaw + np.pi) % (2 * np.pi) - np.pi, np.zeros(2))
         face = posture.face
 
