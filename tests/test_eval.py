@@ -574,9 +574,29 @@ def test_results_of_agents_run_separately_merge_into_one_checked_file(real_run, 
     key = lambda c: (c["agent"], c["task"], c["source"], c["target"])  # noqa: E731
     assert sorted(map(key, merged["cells"])) == sorted(map(key, doc["cells"]))
     assert [a["name"] for a in merged["agents"]] == [a["name"] for a in doc["agents"]]
-    with pytest.raises(R.ResultsError, match="more than one results file"):
+    with pytest.raises(R.ResultsError, match="is already in an earlier results file"):
         R.merge_results([parts[0], parts[0]])
     other = copy.deepcopy(parts[1])
     other["protocol"]["episodes_per_cell"] += 1
     with pytest.raises(R.ResultsError, match="differs from results 1 in protocol"):
         R.merge_results([parts[0], other])
+
+
+def test_the_grid_run_a_task_at_a_time_merges_back_into_the_grid():
+    # A researcher runs the grid's tasks on different machines: their per-task files
+    # (protocol "custom") merge into one file of the grid protocol, the leaderboard's.
+    grid = R.read_results(Path(__file__).parent.parent / "docs" / "bench" / "kite-grid-100.json")
+    parts = []
+    for task in ("BottlePump", "KeyboardPress", "CubePick"):  # any order
+        part = copy.deepcopy(grid)
+        part["protocol"]["kind"] = "custom"
+        part["cells"] = [c for c in part["cells"] if c["task"] == task]
+        parts.append(part)
+    merged = R.merge_results(parts)
+    assert merged["protocol"] == grid["protocol"] and merged["protocol"]["kind"] == "grid"
+    assert R.outcomes(merged)["cells"] == R.outcomes(grid)["cells"]  # the grid's cell order, agent by agent
+    assert R.merge_results(parts[:2])["protocol"]["kind"] == "custom"  # two tasks are not the grid
+    changed = copy.deepcopy(parts[1])
+    changed["agents"][0]["options"] = {"occlusion": False}
+    with pytest.raises(R.ResultsError, match="agent 'kite' in results 2 differs from its earlier record in options"):
+        R.merge_results([parts[0], changed, parts[2]])

@@ -6,6 +6,7 @@
     kite-eval --agent expert --task CubePick --source gripper --target-file my_hand.urdf
     kite-eval ... --resume            # continue an interrupted run (same command, same --out)
     kite-eval --merge a.json b.json --out ab.json --table ab.md   # agents run separately, one table
+    kite-eval --merge cubepick.json keyboard.json bottle.json --out grid.json   # the grid a task at a time
 
 Names of tasks, embodiments and agents are case-insensitive; embodiments take their
 short aliases (wuji, allegro, shadow). The Markdown table goes to stdout, messages and
@@ -80,7 +81,8 @@ def build_parser() -> argparse.ArgumentParser:
                      "goes beside it as <name>.journal.jsonl")
     out.add_argument("--table", metavar="PATH", help="also write the Markdown table there")
     out.add_argument("--merge", nargs="+", metavar="RESULTS",
-                     help="instead of running: merge results files of different agents (same protocol) into --out")
+                     help="instead of running: merge results files (other agents, or the same agents on other cells; "
+                     "same seeds) into --out; cells that make up the grid or matrix become that protocol")
     out.add_argument("--table-layout", choices=["cells", "agents"], default="cells",
                      help="a row per cell (default) or a row per agent (the paper's table)")
     out.add_argument("--heatmap", metavar="PNG", help="heatmap of success, agents x cells (needs [render])")

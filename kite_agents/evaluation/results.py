@@ -184,31 +184,69 @@ def read_results(path: str | Path) -> dict[str, Any]:
 
 
 def merge_results(docs: list[dict[str, Any]]) -> dict[str, Any]:
-    """One results document of several runs of different agents under one protocol (the
-    same suite version, protocol and env options; no agent in two of them), e.g. agents
-    evaluated one at a time. The merged file records each run's command.
+    """One results document of several runs under one protocol: different agents (e.g.
+    evaluated one at a time), the same agents on different cells (e.g. the grid run a task
+    at a time, on several machines), or both. The merged file records each run's command.
+
+    Runs must agree on the suite version, the episodes and seeds per cell and the env
+    options; an agent in several runs must be the same agent (name, version, options,
+    privilege), and no (agent, cell) may appear twice. The merged protocol is ``grid`` or
+    ``matrix`` when every agent covers exactly that protocol's cells, else ``custom``.
 
     Raises:
         ResultsError: fewer than two documents, or they differ in what decides outcomes.
     """
+    from kite_agents.evaluation.cells import grid_cells, matrix_cells
+
     if len(docs) < 2:
         raise ResultsError("merge needs at least two results files")
     first = docs[0]
+    same_protocol = {k: v for k, v in first["protocol"].items() if k != "kind"}
     for i, doc in enumerate(docs[1:], start=2):
-        for key in ("schema_version", "suite_version", "protocol", "env_kwargs"):
+        for key in ("schema_version", "suite_version", "env_kwargs"):
             if doc[key] != first[key]:
                 raise ResultsError(f"results {i} differs from results 1 in {key}: {doc[key]!r} vs {first[key]!r}")
-    names = [a["name"] for doc in docs for a in doc["agents"]]
-    twice = sorted({n for n in names if names.count(n) > 1})
-    if twice:
-        raise ResultsError(f"agent(s) {', '.join(twice)} appear in more than one results file")
+        protocol = {k: v for k, v in doc["protocol"].items() if k != "kind"}
+        if protocol != same_protocol:
+            raise ResultsError(f"results {i} differs from results 1 in protocol: {protocol!r} vs {same_protocol!r}")
+    agents: dict[str, dict[str, Any]] = {}
+    for i, doc in enumerate(docs, start=1):
+        for agent in doc["agents"]:
+            known = agents.get(agent["name"])
+            if known is None:
+                agents[agent["name"]] = dict(agent)
+                continue
+            differs = sorted(k for k in agent if k != "checkpoint" and agent[k] != known[k])
+            if differs:
+                raise ResultsError(f"agent {agent['name']!r} in results {i} differs from its earlier record in "
+                                   f"{', '.join(differs)}: not the same agent")
+            if agent["checkpoint"] != known["checkpoint"]:
+                known["checkpoint"] = None  # one file no longer serves every cell: see each cell's
+    cells, seen = [], set()
+    for i, doc in enumerate(docs, start=1):
+        for cell in doc["cells"]:
+            key = (cell["agent"], cell["task"], cell["source"], cell["target"])
+            if key in seen:
+                raise ResultsError(f"results {i}: {cell['agent']} on {cell['task']} {cell['source']} -> "
+                                   f"{cell['target']} is already in an earlier results file")
+            seen.add(key)
+            cells.append(cell)
+    covered = {name: {(c["task"], c["source"], c["target"]) for c in cells if c["agent"] == name} for name in agents}
+    kind = "custom"
+    for protocol, wanted in (("grid", grid_cells), ("matrix", matrix_cells)):
+        order = [c.key for c in wanted()]
+        if not first["env_kwargs"] and all(have == set(order) for have in covered.values()):
+            kind = protocol  # in the protocol's cell order, agent by agent, as a run writes them
+            names = list(agents)
+            cells.sort(key=lambda c: (names.index(c["agent"]), order.index((c["task"], c["source"], c["target"]))))
     runs = [doc.get("run", {}) for doc in docs]
-    merged = {key: first[key] for key in ("schema_version", "suite_version", "protocol", "env_kwargs")}
-    merged.update(command=" && ".join(doc["command"] for doc in docs),
+    merged = {key: first[key] for key in ("schema_version", "suite_version", "env_kwargs")}
+    merged.update(protocol=dict(first["protocol"], kind=kind),
+                  command=" && ".join(doc["command"] for doc in docs),
                   created=max(doc["created"] for doc in docs),
                   run={"backend": runs[0].get("backend", "local"), "workers": max(r.get("workers", 0) for r in runs),
                        "wall_s": round(sum(r.get("wall_s", 0.0) for r in runs), 1)},
-                  agents=[a for doc in docs for a in doc["agents"]], cells=[c for doc in docs for c in doc["cells"]])
+                  agents=list(agents.values()), cells=cells)
     check_results(merged, where="merged results")
     return merged
 
