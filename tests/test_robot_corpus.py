@@ -109,7 +109,7 @@ def test_the_docs_corpus_lists_these_files_with_these_options(tmp_path):
     listed = examples.corpus(tmp_path)
     for name, (file, options, *_rest) in CORPUS.items():
         assert listed[name] == (DATA / file, options)
-    assert {"TwoJawClosed", "TriMinusZ"} <= set(listed)
+    assert {"TwoJawClosed", "TriMinusZ", "ArmHand"} <= set(listed)
 
 
 def test_the_pr2_press_keeps_its_pad_corners_off_the_neighbouring_keys(corpus):

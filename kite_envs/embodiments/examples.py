@@ -221,7 +221,8 @@ def corpus(folder: Path) -> dict[str, tuple[Path, dict]]:
     and example files written into ``folder``: ``PandaHand`` (arm + hand, bare
     ``package://``, closed-at-zero jaws), ``XarmGripper`` (ROS ``package://``, arm +
     gripper), ``Pr2Gripper`` (fingers along +x, closed at zero), ``TwoJawClosed`` (a ROS
-    package layout, closed at zero), ``TriMinusZ`` (fingers along -z)."""
+    package layout, closed at zero), ``TriMinusZ`` (fingers along -z), ``ArmHand`` (a
+    two-joint arm carrying the three-finger hand, mounted at its ``palm``)."""
     folder = Path(folder)
     robots: dict[str, tuple[Path, dict]] = {}
     data = pybullet_data_dir()
@@ -233,4 +234,5 @@ def corpus(folder: Path) -> dict[str, tuple[Path, dict]]:
     (folder / "two_jaw").mkdir(parents=True, exist_ok=True)
     robots["TwoJawClosed"] = (two_jaw_urdf(folder / "two_jaw", layout="ros"), {})
     robots["TriMinusZ"] = (three_finger_urdf(folder, "tri_minus_z.urdf", finger_axis="-z"), {})
+    robots["ArmHand"] = (arm_with_hand_urdf(folder), {"root_link": "palm"})
     return robots
