@@ -27,6 +27,7 @@ from typing import Any
 
 import kite_envs
 from kite_agents import checkpoints
+from kite_envs.embodiments.arguments import add_robot_file_arguments, given, robot_file_options
 
 KITE_VERSION = "1"  # the architecture and training recipe; stored in every checkpoint
 MAX_SOURCE_DEMOS = 800  # the paper's budget per task
@@ -54,15 +55,6 @@ def _plot(history: list[dict[str, float]], keys: list[str], path: Path, title: s
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return str(path)
-
-
-def _robot_options(args: argparse.Namespace) -> dict[str, Any]:
-    options: dict[str, Any] = {}
-    if args.root_link:
-        options["root_link"] = args.root_link
-    if args.package_dir:
-        options["package_dirs"] = args.package_dir
-    return options
 
 
 def _report_line(rep: dict[str, Any]) -> str:
@@ -107,12 +99,14 @@ def train_decoders_command(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else checkpoints.user_dir()
     if args.no_latent and args.embodiment_file:
         raise SystemExit("kite-train: --no-latent takes built-ins (--embodiments), not --embodiment-file")
+    if given(args) and not args.embodiment_file:
+        raise SystemExit(f"kite-train: {', '.join(given(args))} are import options for --embodiment-file")
     if args.no_latent:
         names = args.embodiments or list(kite_envs.embodiments.names())
         embodiments = [kite_envs.embodiments.load(n) for n in names]
         frozen, frozen_digest = (no_latent.FlatContacts(), no_latent.FlatReadout()), "none (no latent)"
     elif args.embodiment_file:
-        embodiment = kite_envs.embodiments.load(args.embodiment_file, name=args.name, **_robot_options(args))
+        embodiment = kite_envs.embodiments.load(args.embodiment_file, name=args.name, **robot_file_options(args))
         embodiments = [embodiment]
         encoder, readout, frozen_digest = load_encoder()
         frozen: tuple | None = (encoder, readout)
@@ -211,8 +205,7 @@ def build_parser() -> argparse.ArgumentParser:
     dec.add_argument("--embodiments", nargs="+", metavar="NAME", help="built-ins to train jointly (default: all)")
     dec.add_argument("--embodiment-file", metavar="PATH", help="a URDF/MJCF robot: train its decoder against the frozen E")
     dec.add_argument("--name", help="name for --embodiment-file (default: from the file)")
-    dec.add_argument("--root-link", help="import option for --embodiment-file")
-    dec.add_argument("--package-dir", action="append", help="import option for --embodiment-file (repeatable)")
+    add_robot_file_arguments(dec.add_argument_group("import options for --embodiment-file"))
     dec.add_argument("--no-latent", action="store_true",
                      help="the ablation: decoders conditioned on the canonical contacts, not on z (kite-nolatent)")
     dec.add_argument("--steps", type=int, default=4000)

@@ -44,6 +44,7 @@ import numpy as np
 from tqdm import tqdm
 
 import kite_envs
+from kite_envs.embodiments.arguments import add_robot_file_arguments, given, robot_file_options
 from kite_envs.seeds import TRAIN_SEED_END
 
 MAX_CONTACTS = 32
@@ -229,13 +230,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--overwrite", action="store_true", help="replace an existing dataset of that id")
     robot = parser.add_argument_group("robot files (when --embodiment is a path)")
     robot.add_argument("--embodiment-name", help="name of the imported robot (default: from the file name)")
-    robot.add_argument("--root-link", help="mount this link's sub-tree, drop the rest (arm + hand files)")
-    robot.add_argument("--package-dir", action="append", default=None, metavar="DIR",
-                       help="folder searched first for package:// meshes (repeatable)")
-    robot.add_argument("--mount-rpy", type=float, nargs=3, metavar=("ROLL", "PITCH", "YAW"),
-                       help="root link orientation in the wrist frame, radians (default: detected)")
-    robot.add_argument("--inertia-from-geometry", action="store_true",
-                       help="recompute link inertias from the collision shapes (placeholder inertias)")
+    add_robot_file_arguments(robot)
     args = parser.parse_args(argv)
     try:
         _minari()
@@ -245,10 +240,10 @@ def main(argv: list[str] | None = None) -> int:
     try:
         text = args.embodiment
         if text.lower().endswith((".urdf", ".xml", ".mjcf")) or os.path.sep in text:
-            name = kite_envs.register_embodiment(
-                text, args.embodiment_name, root_link=args.root_link, package_dirs=args.package_dir,
-                mount_rpy=args.mount_rpy, inertia_from_geometry=args.inertia_from_geometry).name
+            name = kite_envs.register_embodiment(text, args.embodiment_name, **robot_file_options(args)).name
         else:
+            if given(args):
+                raise ValueError(f"{', '.join(given(args))} apply to robot files, not to the embodiment name {text!r}")
             name = kite_envs.embodiments.canonical_name(text)
         dataset = record(args.task, name, args.episodes, args.seed_start, args.num_points, args.only_success,
                          args.data_path, dataset_name=args.dataset_id, overwrite=args.overwrite)

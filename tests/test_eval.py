@@ -600,3 +600,21 @@ def test_the_grid_run_a_task_at_a_time_merges_back_into_the_grid():
     changed["agents"][0]["options"] = {"occlusion": False}
     with pytest.raises(R.ResultsError, match="agent 'kite' in results 2 differs from its earlier record in options"):
         R.merge_results([parts[0], changed, parts[2]])
+
+
+def test_an_arm_and_hand_file_is_evaluated_with_its_import_options_in_the_workers(capsys, tmp_path):
+    from kite_envs.embodiments.examples import arm_with_hand_urdf
+
+    robot = arm_with_hand_urdf(tmp_path)
+    base = ["--agent", "random", "--task", "KeyboardPress", "--source", "wuji", "--target-file", str(robot),
+            "--episodes", "2", "--quiet", "--env-opt", "num_points=64", "--env-opt", "camera_resolution=16"]
+    code, out, err = _run_cli(capsys, *base, "--out", str(tmp_path / "plain.json"))
+    assert code == 2 and "pass root_link=" in err and "'palm'" in err  # the whole arm is no hand: says what to pass
+    code, out, err = _run_cli(capsys, *base, "--root-link", "palm", "--workers", "2", "--out", str(tmp_path / "r.json"))
+    assert code == 0, err
+    cell = R.read_results(tmp_path / "r.json")["cells"][0]
+    assert cell["robot_file"]["options"] == {"root_link": "palm"}
+    assert [e["error"] for e in cell["episodes"]] == [None, None]  # the spawned workers imported the palm's sub-tree
+    code, out, err = _run_cli(capsys, "--agent", "random", "--task", "KeyboardPress", "--source", "wuji",
+                              "--target", "allegro", "--root-link", "palm", "--out", str(tmp_path / "x.json"))
+    assert code == 2 and "import options for --target-file" in err

@@ -256,6 +256,8 @@ def test_kite_train_refuses_bad_requests_with_reasons(capsys):
         train_cli.main(["policy", "--task", "CubePick", "--source", "Gripper", "--occlusion", "1.5"])
     assert train_cli.main(["decoders", "--embodiments", "NoSuchHand", "--steps", "1"]) == 2
     assert "NoSuchHand" in capsys.readouterr().err
+    with pytest.raises(SystemExit, match="--root-link, --mount-rpy are import options for --embodiment-file"):
+        train_cli.main(["decoders", "--root-link", "palm", "--mount-rpy", "0", "0", "0", "--steps", "1"])
 
 
 def test_no_latent_ablation_reads_back_its_contacts_and_names_its_training_command(tmp_path, monkeypatch):

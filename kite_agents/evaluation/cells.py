@@ -14,6 +14,7 @@ embodiment names as in the env ids.
 from __future__ import annotations
 
 import hashlib
+import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -33,12 +34,20 @@ class Cell:
         target: embodiment the agent is evaluated on (the env's).
         robot_file: for an imported target, the URDF/MJCF file it was registered from
             (worker processes register it again before making the env).
+        robot_options: its import options (:func:`kite_envs.register_embodiment`'s
+            keywords) as a JSON object with sorted keys, ``"{}"`` for a plain import.
     """
 
     task: str
     source: str | None
     target: str
     robot_file: str | None = None
+    robot_options: str = "{}"
+
+    def register(self) -> None:
+        """Register an imported target (with its options) unless this process has its env."""
+        if self.robot_file and self.env_id not in gym.registry:
+            kite_envs.register_embodiment(self.robot_file, name=self.target, **json.loads(self.robot_options))
 
     @property
     def env_id(self) -> str:
@@ -57,6 +66,8 @@ class Cell:
         robot = None
         if self.robot_file:
             robot = {"path": self.robot_file, "sha256": hashlib.sha256(Path(self.robot_file).read_bytes()).hexdigest()}
+            if self.robot_options != "{}":
+                robot["options"] = json.loads(self.robot_options)
         return {"task": self.task, "source": self.source, "target": self.target, "env_id": self.env_id,
                 "robot_file": robot}
 
@@ -129,12 +140,14 @@ def matrix_cells(tasks: tuple[str, ...] | None = None) -> list[Cell]:
 
 
 def custom_cells(tasks: list[str], source: str | None, targets: list[str],
-                 robot_files: dict[str, str] | None = None) -> list[Cell]:
+                 robot_files: dict[str, str] | None = None,
+                 robot_options: dict[str, dict] | None = None) -> list[Cell]:
     """Cells for every task x target with one source (names canonicalised first).
 
     Args:
         robot_files: target name -> robot file, for targets imported with
             ``kite_envs.register_embodiment``.
+        robot_options: target name -> its import options (default: a plain import).
 
     Raises:
         ValueError: an unknown task or embodiment (lists the valid ones).
@@ -144,5 +157,6 @@ def custom_cells(tasks: list[str], source: str | None, targets: list[str],
     tasks = [canonical_task(t) for t in tasks]
     src = canonical_embodiment(source) if source else None
     tgts = [canonical_embodiment(t) for t in targets]
-    cells = [Cell(t, src, g, robot_files.get(g)) for t in tasks for g in tgts]
+    options = {name: json.dumps(opts, sort_keys=True) for name, opts in (robot_options or {}).items()}
+    cells = [Cell(t, src, g, robot_files.get(g), options.get(g, "{}")) for t in tasks for g in tgts]
     return _require_registered(cells, "this evaluation")

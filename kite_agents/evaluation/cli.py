@@ -4,6 +4,7 @@
     kite-eval --agents expert,random --grid --workers 2 --out grid.json --heatmap grid.png
     kite-eval --agent random --matrix --backend ray --address ray://head:10001 --out matrix.json
     kite-eval --agent expert --task CubePick --source gripper --target-file my_hand.urdf
+    kite-eval --agent expert --task CubePick --target-file panda.urdf --root-link panda_hand --inertia-from-geometry
     kite-eval ... --resume            # continue an interrupted run (same command, same --out)
     kite-eval --merge a.json b.json --out ab.json --table ab.md   # agents run separately, one table
     kite-eval --merge cubepick.json keyboard.json bottle.json --out grid.json   # the grid a task at a time
@@ -68,6 +69,9 @@ def build_parser() -> argparse.ArgumentParser:
                       help="first evaluation seed (default %(default)s, the canonical evaluation seeds)")
     what.add_argument("--allow-train-seeds", action="store_true",
                       help=f"allow seeds below {seeds.TRAIN_SEED_END} (the demonstration/training range)")
+    from kite_envs.embodiments.arguments import add_robot_file_arguments
+
+    add_robot_file_arguments(p.add_argument_group("import options for --target-file"))
     how = p.add_argument_group("how to run it")
     how.add_argument("--workers", type=int, default=None,
                      help="worker processes / Ray actors (default: the cores / the cluster's CPUs; 0: in this process)")
@@ -140,6 +144,7 @@ def _spec(args: argparse.Namespace):
     import kite_envs
     from kite_agents.evaluation import cells as C
     from kite_agents.evaluation.harness import Evaluation
+    from kite_envs.embodiments.arguments import given, robot_file_options
 
     agents = _split_list(args.agents)
     if not agents:
@@ -149,6 +154,8 @@ def _spec(args: argparse.Namespace):
     matrix_of_tasks = args.matrix and args.task and not (args.target or args.target_file or args.source)
     if len(chosen) > 1 or (chosen and (custom or args.source) and not matrix_of_tasks):
         raise ValueError("give one of --grid, --matrix (optionally with --task), or --task/--source/--target")
+    if given(args) and not args.target_file:
+        raise ValueError(f"{', '.join(given(args))} are import options for --target-file")
     if args.grid:
         cells, kind = C.grid_cells(), "grid"
     elif matrix_of_tasks:  # a slice of the matrix: not the matrix protocol
@@ -160,13 +167,15 @@ def _spec(args: argparse.Namespace):
             raise ValueError("say what to evaluate: --task T --source S --target E, or --grid, or --matrix")
         targets = _split_list(args.target)
         files: dict[str, str] = {}
+        options: dict[str, dict[str, Any]] = {}
         if args.target_file:
-            robot = kite_envs.register_embodiment(args.target_file)
+            robot = kite_envs.register_embodiment(args.target_file, **robot_file_options(args))
             files[robot.name] = str(Path(args.target_file).resolve())
+            options[robot.name] = robot.robot_options
             targets.append(robot.name)
         if not targets:
             raise ValueError("name a --target embodiment (or --target-file)")
-        cells, kind = C.custom_cells(_split_list(args.task), args.source, targets, files), "custom"
+        cells, kind = C.custom_cells(_split_list(args.task), args.source, targets, files, options), "custom"
     return Evaluation(agents=_agent_options(agents, args.agent_opt), cells=cells, protocol=kind,
                       episodes=args.episodes, first_seed=args.seed, allow_train_seeds=args.allow_train_seeds,
                       env_kwargs=_env_options(args.env_opt))

@@ -99,8 +99,7 @@ def preflight(spec: Evaluation) -> tuple[list[dict[str, Any]], dict[tuple[str, t
     meta: dict[str, dict[str, Any]] = {}
     checkpoints: dict[tuple[str, tuple], str | None] = {}
     for cell in spec.cells:
-        if cell.robot_file and cell.env_id not in gym.registry:
-            kite_envs.register_embodiment(cell.robot_file, name=cell.target)
+        cell.register()
         env = gym.make(cell.env_id, **spec.env_kwargs)
         try:
             for name, options in spec.agents:
@@ -185,7 +184,7 @@ def evaluate(spec: Evaluation, out: str | Path, *, backend: str = "local", worke
         name = agent["name"]
         for cell in spec.cells:
             job = runner.Job(name, _json(agent["options"]), cell.task, cell.source, cell.target, cell.robot_file,
-                             _json(spec.env_kwargs))
+                             _json(spec.env_kwargs), cell.robot_options)
             for index, seed in enumerate(spec.seeds):
                 if (name, *cell.key, seed) in journal.done:
                     continue

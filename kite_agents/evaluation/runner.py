@@ -52,6 +52,7 @@ class Job:
     target: str
     robot_file: str | None
     env_kwargs: str  # JSON object, keys sorted
+    robot_options: str = "{}"  # JSON object, keys sorted: the robot file's import options
 
     @property
     def env_id(self) -> str:
@@ -82,7 +83,7 @@ def _build(job: Job, render: bool) -> tuple[Any, Any]:
     from kite_agents.interface import make_agent
 
     if job.robot_file and job.env_id not in gym.registry:
-        kite_envs.register_embodiment(job.robot_file, name=job.target)
+        kite_envs.register_embodiment(job.robot_file, name=job.target, **json.loads(job.robot_options))
     kwargs = json.loads(job.env_kwargs)
     if render:
         kwargs["render_mode"] = "rgb_array"
