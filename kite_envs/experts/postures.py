@@ -157,18 +157,22 @@ def press_posture(embodiment: Embodiment, clear_radius: float, depth: float = 0.
     The search scores the surface template; a flat pad's template points stop short of
     its edges, so the pose found is then checked against the collision geoms' corners
     (:func:`corner_clearance`). While a corner beyond the radius would come within
-    ``depth`` of the neighbours, the search runs again for a face narrower by as much as
-    the corners reach past the radius (at most :data:`NARROWINGS` times).
+    ``depth`` of the neighbours (and lower than the template's own clearance: what the
+    template already shows the search has weighed), the search runs again for a face
+    narrower by as much as the corners reach past the radius, at most :data:`NARROWINGS`
+    times; the pose with the most clearance is kept.
     """
-    radius = clear_radius
+    radius, best = clear_radius, None
     for _ in range(NARROWINGS + 1):
-        q, face, clearance = _press_search(embodiment, radius)
+        q, face, template_clearance = _press_search(embodiment, radius)
         corners, reach = corner_clearance(embodiment, q, face, clear_radius)
-        clearance = min(clearance, corners)
-        if clearance >= depth:
+        posture = PressPosture(q, face, min(template_clearance, corners))
+        if best is None or posture.clearance > best.clearance:
+            best = posture
+        if corners >= min(depth, template_clearance):
             break
         radius -= max(reach - clear_radius, NARROWING_STEP)
-    return PressPosture(q, face, clearance)
+    return best
 
 
 def _press_search(embodiment: Embodiment, clear_radius: float) -> tuple[np.ndarray, np.ndarray, float]:
