@@ -44,6 +44,7 @@ def _split_list(values: list[str] | None) -> list[str]:
 
 def build_parser() -> argparse.ArgumentParser:
     from kite_envs import seeds
+    from kite_envs.embodiments.arguments import add_robot_file_arguments
 
     p = argparse.ArgumentParser(prog="kite-eval", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -69,8 +70,6 @@ def build_parser() -> argparse.ArgumentParser:
                       help="first evaluation seed (default %(default)s, the canonical evaluation seeds)")
     what.add_argument("--allow-train-seeds", action="store_true",
                       help=f"allow seeds below {seeds.TRAIN_SEED_END} (the demonstration/training range)")
-    from kite_envs.embodiments.arguments import add_robot_file_arguments
-
     add_robot_file_arguments(p.add_argument_group("import options for --target-file"))
     how = p.add_argument_group("how to run it")
     how.add_argument("--workers", type=int, default=None,

@@ -79,11 +79,10 @@ _WORKER_CACHE: "collections.OrderedDict[tuple, tuple[Any, Any]]" = collections.O
 def _build(job: Job, render: bool) -> tuple[Any, Any]:
     import gymnasium as gym
 
-    import kite_envs
+    from kite_agents.evaluation.cells import Cell
     from kite_agents.interface import make_agent
 
-    if job.robot_file and job.env_id not in gym.registry:
-        kite_envs.register_embodiment(job.robot_file, name=job.target, **json.loads(job.robot_options))
+    Cell(job.task, job.source, job.target, job.robot_file, job.robot_options).register()  # an imported target
     kwargs = json.loads(job.env_kwargs)
     if render:
         kwargs["render_mode"] = "rgb_array"
