@@ -41,10 +41,30 @@ class PageCheck:
                 and not self.console_errors)
 
 
-def check_page(index: Path, screenshot: Path | None = None) -> PageCheck:
+def check_page(index: Path, screenshot: Path | None = None, attempts: int = 2) -> PageCheck:
+    """Open ``index`` in headless Chromium, click-sort its first table, read its console.
+
+    A fresh Chromium can lose its first page to a renderer swap under load (chromedriver's
+    "aborted by navigation: Not attached to an active page"); such a driver error is retried
+    with a new browser up to ``attempts`` times, and the last one is raised. A page that
+    loads but fails a check is never retried: that is the result.
+    """
+    from selenium.common.exceptions import WebDriverException
+
+    for attempt in range(attempts):
+        try:
+            return _check_page_once(index, screenshot)
+        except WebDriverException:
+            if attempt == attempts - 1:
+                raise
+    raise ValueError("attempts must be >= 1")
+
+
+def _check_page_once(index: Path, screenshot: Path | None) -> PageCheck:
     from selenium import webdriver
     from selenium.webdriver.chrome.service import Service
     from selenium.webdriver.common.by import By
+    from selenium.webdriver.support.ui import WebDriverWait
 
     found = find_chromium()
     if found is None:
@@ -58,6 +78,7 @@ def check_page(index: Path, screenshot: Path | None = None) -> PageCheck:
     result = PageCheck()
     try:
         driver.get(Path(index).resolve().as_uri())
+        WebDriverWait(driver, 30).until(lambda d: d.execute_script("return document.readyState") == "complete")
         if screenshot is not None:  # as the page opens: ranked order
             Path(screenshot).parent.mkdir(parents=True, exist_ok=True)
             driver.save_screenshot(str(screenshot))
