@@ -105,6 +105,16 @@ class IntentDecoder:
         self._command = None
         self._raised = 0.0
 
+    @property
+    def last_step(self) -> tuple[np.ndarray, np.ndarray]:
+        """What the last :meth:`decode` asked, for diagnostics: the present patches pi asked
+        (P, 8), world frame, m (before any let-up, waypoint or raise of :meth:`route`), and
+        the template point (index into ``embodiment.template``) that realises each of the
+        patches the refinement solved for (empty before the first step, and without refinement)."""
+        asked = np.zeros((0, 8)) if self._asked is None else self._asked
+        points = np.zeros(0, dtype=np.int64) if self._previous is None else np.asarray(self._previous[1])
+        return asked, points
+
     def route(self, q_t: np.ndarray, patches: np.ndarray) -> np.ndarray:
         """The patches (K, 8) the refinement realises this step for the asked ``patches``:
         as asked, or the last press let up, or a waypoint toward a press asked from afar

@@ -6,9 +6,14 @@ seeds and prints, per episode: the first step a robot link touched the cube, the
 step two links touched it from opposite sides (a pinch: contact normals more than 120
 degrees apart), how far the cube was pushed across the table before that pinch (mm),
 the highest lift (mm) and its step, the lift at the end, which links touched the cube at
-its highest, and how the episode ended; then the counts per phase.
+its highest, and how the episode ended; then the counts per phase. ``--trace N`` also
+prints the first N steps of each episode: per asked patch its position relative to the
+cube (mm, world axes) and normal, the link chosen for it, how far that link's chosen point
+is from it in the commanded configuration and in the robot's present one (mm), and where
+each touching link touches the cube (mm from its centre).
 
     python scripts/cubepick_phases.py --agent oracle --target WujiHand --episodes 6
+    python scripts/cubepick_phases.py --agent oracle --target WujiHand --episodes 1 --trace 40
 """
 
 from __future__ import annotations
@@ -16,6 +21,7 @@ from __future__ import annotations
 import argparse
 
 import gymnasium as gym
+import mujoco
 import numpy as np
 
 from kite_agents.interface import make_agent
@@ -33,8 +39,29 @@ def pinched(info: dict) -> bool:
     return False
 
 
-def run(env: gym.Env, agent, seed: int) -> dict:
-    """One episode of ``agent`` in ``env`` (both made once per run, reset per seed)."""
+def trace_line(env: gym.Env, agent, step: int, qpos: np.ndarray, action: np.ndarray, info: dict) -> str:
+    """One step of ``--trace``: the decoder's asked patches and chosen links against the cube."""
+    base = env.unwrapped
+    embodiment, cube = base.embodiment, np.asarray(info["object_pos"], dtype=float)
+    asked, chosen = agent.decoder.last_step
+    commanded = embodiment.fk(np.asarray(action, dtype=float)[None])[0][0]
+    present = embodiment.fk(np.asarray(qpos, dtype=float)[None])[0][0]
+    body = np.asarray(embodiment.template.body_ids)
+    mm = lambda v: ",".join(f"{1000 * x:.0f}" for x in v)  # noqa: E731
+    parts = [f"step {step:3d}"]
+    for patch, point in zip(asked, chosen):
+        link = mujoco.mj_id2name(base.model, mujoco.mjtObj.mjOBJ_BODY, int(body[point]))
+        parts.append(f"ask ({mm(patch[:3] - cube)}) n({','.join(f'{x:.1f}' for x in patch[3:6])}) {link} "
+                     f"commanded {1000 * np.linalg.norm(commanded[point] - patch[:3]):.0f} "
+                     f"now {1000 * np.linalg.norm(present[point] - patch[:3]):.0f}")
+    touches = [f"{name}@({mm(p - cube)})" for name, p in
+               zip(info["contact_links"], np.asarray(info["contact_points"]).reshape(-1, 3)) if name]
+    return " | ".join(parts + ["touch " + (" ".join(touches) or "-")])
+
+
+def run(env: gym.Env, agent, seed: int, trace: int = 0) -> dict:
+    """One episode of ``agent`` in ``env`` (both made once per run, reset per seed);
+    ``trace``: print the first that many steps (:func:`trace_line`)."""
     obs, info = env.reset(seed=seed)
     agent.reset(seed)
     start = np.asarray(info["object_pos"], dtype=float).copy()
@@ -43,7 +70,10 @@ def run(env: gym.Env, agent, seed: int) -> dict:
     best = (-1.0, None, ())
     reason = "time limit"
     for step in range(env.spec.max_episode_steps or 200):
-        obs, _reward, terminated, truncated, info = env.step(agent.act(obs))
+        action = agent.act(obs)
+        if step < trace:
+            print(trace_line(env, agent, step, obs["qpos"], action, info))
+        obs, _reward, terminated, truncated, info = env.step(action)
         links = tuple(sorted({name for name in info["contact_links"] if name}))
         if links and first_touch is None:
             first_touch = step
@@ -69,10 +99,12 @@ def main() -> None:
     parser.add_argument("--source", default="Gripper")
     parser.add_argument("--episodes", type=int, default=6)
     parser.add_argument("--first-seed", type=int, default=EVAL_SEED_START)
+    parser.add_argument("--trace", type=int, default=0, metavar="N",
+                        help="print the first N steps of each episode (kite / oracle agents)")
     args = parser.parse_args()
     env = gym.make(f"KITE/CubePick-{args.target}-v0")
     agent = make_agent(args.agent, env, source=args.source)
-    rows = [run(env, agent, args.first_seed + k) for k in range(args.episodes)]
+    rows = [run(env, agent, args.first_seed + k, args.trace) for k in range(args.episodes)]
     env.close()
     for r in rows:
         print(f"seed {r['seed']}: touch {r['first_touch']}, pinch {r['first_pinch']}, pushed "
