@@ -452,6 +452,36 @@ def test_a_press_lets_up_then_comes_down_on_the_next_key_from_above():
     assert np.linalg.norm(path[-1] - b) < 0.012  # and then pressing at b
 
 
+def test_last_step_names_the_asked_press_and_the_template_point_that_makes_it():
+    """``IntentDecoder.last_step`` (what diagnostics such as ``cubepick_phases.py --trace``
+    read): empty before the first step and after a reset; after a step, the patch pi's
+    intent asked (read back to within a few mm) and the template point the refinement put
+    on it, which lies on the asked press in the commanded configuration."""
+    env = gym.make("KITE/KeyboardPress-AllegroHand-v0", num_points=16, camera_resolution=4)
+    emb = env.unwrapped.embodiment
+    q = env.reset(seed=0)[0]["qpos"].astype(np.float64)
+    env.close()
+    encoder, _readout, _digest = load_encoder()
+    decoder = load_decoder(emb)
+    asked, points = decoder.last_step
+    assert asked.shape == (0, 8) and points.shape == (0,)
+    points_now, _ = emb.fk(q[None])
+    target = points_now[0][int(np.argmin(points_now[0, :, 2]))] + np.array([0.0, 0.0, -0.03])
+    patch = np.zeros((1, MAX_PATCHES, 8), dtype=np.float32)
+    patch[0, 0] = [*target, 0.0, 0.0, 1.0, 0.0, 1.0]
+    with torch.no_grad():
+        z = encoder(torch.from_numpy(patch))[0]
+    for _ in range(6):
+        q = decoder.decode(q, z)
+    asked, points = decoder.last_step
+    assert len(asked) == 1 and np.linalg.norm(asked[0, :3] - target) < 0.005
+    assert len(points) == 1
+    commanded, _ = emb.fk(q[None])
+    assert np.linalg.norm(commanded[0][points[0]] - target) < 0.012
+    decoder.reset()
+    assert len(decoder.last_step[0]) == 0 and len(decoder.last_step[1]) == 0
+
+
 def test_the_oracle_replay_waits_for_the_target_at_each_stage():
     """The oracle replays the source expert's frames one per step, but holds the last frame
     of a stage (KeyboardPress: up to the next key's press) until the target has completed
