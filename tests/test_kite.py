@@ -408,18 +408,23 @@ def test_policy_patches_move_with_the_object(anchored):
         torch.testing.assert_close(c, a, atol=1e-5, rtol=0)
 
 
+def _allegro_at_its_start_pose() -> tuple:
+    """The Allegro hand's embodiment and start configuration (KeyboardPress, seed 0), E and its deployed decoder."""
+    env = gym.make("KITE/KeyboardPress-AllegroHand-v0", num_points=16, camera_resolution=4)
+    emb = env.unwrapped.embodiment
+    q = env.reset(seed=0)[0]["qpos"].astype(np.float64)
+    env.close()
+    encoder, _readout, _digest = load_encoder()
+    return emb, q, encoder, load_decoder(emb)
+
+
 def test_a_press_lets_up_then_comes_down_on_the_next_key_from_above():
     """The deployed decoder, asked for a press 4 cm across from the one its link is making,
     first lifts that link out of the pressed spot, then brings it over the new one from
     above: no part of the robot drops below the keys' level on the way (moved across at
     once, a fingertip still in a key dragged onto its neighbour and pressed it). Asked for
     the same press again, it stays down."""
-    env = gym.make("KITE/KeyboardPress-AllegroHand-v0", num_points=16, camera_resolution=4)
-    emb = env.unwrapped.embodiment
-    q = env.reset(seed=0)[0]["qpos"].astype(np.float64)
-    env.close()
-    encoder, _readout, _digest = load_encoder()
-    decoder = load_decoder(emb)
+    emb, q, encoder, decoder = _allegro_at_its_start_pose()
 
     def press_at(point: np.ndarray) -> torch.Tensor:
         patch = np.zeros((1, MAX_PATCHES, 8), dtype=np.float32)
@@ -457,12 +462,7 @@ def test_last_step_names_the_asked_press_and_the_template_point_that_makes_it():
     read): empty before the first step and after a reset; after a step, the patch pi's
     intent asked (read back to within a few mm) and the template point the refinement put
     on it, which lies on the asked press in the commanded configuration."""
-    env = gym.make("KITE/KeyboardPress-AllegroHand-v0", num_points=16, camera_resolution=4)
-    emb = env.unwrapped.embodiment
-    q = env.reset(seed=0)[0]["qpos"].astype(np.float64)
-    env.close()
-    encoder, _readout, _digest = load_encoder()
-    decoder = load_decoder(emb)
+    emb, q, encoder, decoder = _allegro_at_its_start_pose()
     asked, points = decoder.last_step
     assert asked.shape == (0, 8) and points.shape == (0,)
     points_now, _ = emb.fk(q[None])
