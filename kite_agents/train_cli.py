@@ -25,6 +25,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 import kite_envs
 from kite_agents import checkpoints
 from kite_envs.embodiments.arguments import add_robot_file_arguments, given, robot_file_options
@@ -33,6 +35,7 @@ KITE_VERSION = "1"  # the architecture and training recipe; stored in every chec
 MAX_SOURCE_DEMOS = 800  # the paper's budget per task
 FINETUNE_STEPS = 500  # few-shot: gradient steps on the target's demonstrations
 FINETUNE_LR = 3e-4
+TARGET_SHARE = 0.5  # few-shot: share of each fine-tuning batch drawn from the target's demonstrations
 
 
 def _plot(history: list[dict[str, float]], keys: list[str], path: Path, title: str) -> str:
@@ -173,13 +176,22 @@ def train_policy_command(args: argparse.Namespace) -> int:
             raise SystemExit("kite-train: --target-demos needs --target (the robot whose demonstrations fine-tune pi)")
         target = kite_envs.embodiments.load(args.target).name
         initial, _, _ = load_policy(task, source, encoder_digest)
-    robot, count = (target, n_target) if n_target else (source, args.demos)  # whose demonstrations pi learns from
-    frames = train_policy.demo_frames(demos.load_or_record(task, robot, count), max_episodes=count)
+    frames = train_policy.demo_frames(demos.load_or_record(task, source, args.demos), max_episodes=args.demos)
+    emphasis = None
+    if n_target:
+        # Fine-tuned on the target's N demonstrations beside the source's, the target's drawn
+        # as TARGET_SHARE of every batch: tuned on the N alone, pi forgot the source's
+        # (KeyboardPress Wuji -> Allegro, 20 episodes: 20/20 zero-shot, 0/20 after 10 Allegro demos).
+        extra = train_policy.demo_frames(demos.load_or_record(task, target, n_target), max_episodes=n_target)
+        emphasis = np.concatenate([np.zeros(len(frames.labels), bool), np.ones(len(extra.labels), bool)])
+        frames = train_policy.Frames.concat([frames, extra])
     steps = args.steps if args.steps is not None else (FINETUNE_STEPS if n_target else 3000)
     result = train_policy.train(frames, encoder, steps=steps, seed=args.seed, initial=initial,
                                 lr=FINETUNE_LR if n_target else 1e-3, anchored=args.head == "anchored",
-                                occlusion=args.occlusion)
-    what = f"fine-tuned on {n_target} {target} demonstrations" if n_target else "trained"
+                                occlusion=args.occlusion, emphasis=emphasis,
+                                emphasis_share=TARGET_SHARE if n_target else 0.0)
+    what = (f"fine-tuned on {n_target} {target} demonstrations beside {args.demos} {source} ones" if n_target
+            else "trained")
     print(f"{what}: pi for {task} from {source} ({result.episodes} episodes, {result.frames} frames) "
           f"in {result.seconds:.0f} s; held out: {json.dumps(result.validation)}")
     out = Path(args.out) if args.out else checkpoints.user_dir()
@@ -188,6 +200,7 @@ def train_policy_command(args: argparse.Namespace) -> int:
             "seconds": round(result.seconds, 1), "num_features": int(frames.features.shape[-1]),
             "encoder_sha256": encoder_digest, "validation": result.validation,
             "target": target, "target_demos": n_target, "anchored": bool(result.policy.anchored),
+            "target_share": TARGET_SHARE if n_target else 0.0,
             "occlusion": args.occlusion}
     name = checkpoints.policy_file(task, source, target, n_target)
     path = checkpoints.save(out, name, {"policy": result.policy}, meta)
@@ -231,7 +244,8 @@ def build_parser() -> argparse.ArgumentParser:
                      "in the line of sight would (occlusion augmentation; 0: none; default 0.5)")
     pol.add_argument("--target", help="few-shot: the robot whose demonstrations fine-tune the source's pi")
     pol.add_argument("--target-demos", type=int, default=0, metavar="N",
-                     help="few-shot: fine-tune the shipped/user pi of --source on N --target demonstrations")
+                     help="few-shot: fine-tune the shipped/user pi of --source on N --target demonstrations "
+                     "beside --demos source ones (the target's half of every batch)")
     for p in (dec, pol):
         p.add_argument("--seed", type=int, default=0)
         p.add_argument("--out", help="checkpoint folder (default: the user folder)")

@@ -37,6 +37,16 @@ class Frames:
     previous: np.ndarray  # (S, K, 8) the previous frame's label (empty at t = 0)
     episode: np.ndarray  # (S,)
 
+    @staticmethod
+    def concat(parts: list["Frames"]) -> "Frames":
+        """The frames of several datasets, episode indices kept apart (numbered on)."""
+        out, offset = [], 0
+        for part in parts:
+            out.append(Frames(part.points, part.features, part.labels, part.previous, part.episode + offset))
+            offset += int(part.episode.max()) + 1 if len(part.episode) else 0
+        return Frames(*(np.concatenate([getattr(f, k) for f in out]) for k in
+                        ("points", "features", "labels", "previous", "episode")))
+
 
 def demo_frames(dataset: Any, max_episodes: int | None = None) -> Frames:
     """Every frame of a ``kite-demos`` Minari dataset with its intent label."""
@@ -67,10 +77,13 @@ class PolicyTraining:
 
 def train(frames: Frames, encoder: ContactEncoder, *, steps: int = 3000, batch: int = 128, lr: float = 1e-3,
           seed: int = 0, occlusion: float = 0.5, progress: bool = True, log_every: int = 50,
-          initial: IntentPolicy | None = None, anchored: bool = True) -> PolicyTraining:
+          initial: IntentPolicy | None = None, anchored: bool = True,
+          emphasis: np.ndarray | None = None, emphasis_share: float = 0.0) -> PolicyTraining:
     """Fit pi on ``frames`` (10 % of the episodes held out for the validation figures;
     none with a single episode). ``initial``: fine-tune this policy (a copy) instead of
-    starting from scratch. ``anchored``: the head that points at cloud points
+    starting from scratch. ``emphasis`` (S,) bool: frames drawn as ``emphasis_share`` of
+    every batch, the rest from all training frames (the few-shot fine-tune: the target's
+    few demonstrations beside the source's). ``anchored``: the head that points at cloud points
     (:class:`kite_agents.policy.IntentPolicy`); a fine-tune keeps ``initial``'s head."""
     torch.manual_seed(seed)
     generator = torch.Generator().manual_seed(seed)
@@ -79,6 +92,8 @@ def train(frames: Frames, encoder: ContactEncoder, *, steps: int = 3000, batch: 
     held = set(np.random.default_rng(seed).choice(episodes, size=len(episodes) // 10, replace=False).tolist())
     is_val = np.isin(frames.episode, list(held))
     train_idx, val_idx = np.flatnonzero(~is_val), np.flatnonzero(is_val)
+    emphasis_idx = np.zeros(0, dtype=np.int64) if emphasis is None else np.flatnonzero(np.asarray(emphasis) & ~is_val)
+    n_emphasis = int(round(emphasis_share * batch)) if len(emphasis_idx) else 0
     points, features = torch.from_numpy(frames.points), torch.from_numpy(frames.features)
     labels, previous = torch.from_numpy(frames.labels), torch.from_numpy(frames.previous)
     with torch.no_grad():
@@ -105,7 +120,12 @@ def train(frames: Frames, encoder: ContactEncoder, *, steps: int = 3000, batch: 
     start = time.perf_counter()
     bar = tqdm(range(steps), desc="policy", disable=not progress)
     for step in bar:
-        idx = torch.from_numpy(np.random.default_rng(seed * 100_003 + step).choice(train_idx, size=batch))
+        rng = np.random.default_rng(seed * 100_003 + step)
+        if n_emphasis:
+            idx = torch.from_numpy(np.concatenate([rng.choice(train_idx, size=batch - n_emphasis),
+                                                   rng.choice(emphasis_idx, size=n_emphasis)]))
+        else:
+            idx = torch.from_numpy(rng.choice(train_idx, size=batch))
         sub = torch.randint(0, n, (batch, TRAIN_POINTS), generator=generator)
         rows = idx[:, None]
         p, f = points[rows, sub], features[rows, sub]

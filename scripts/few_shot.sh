@@ -8,6 +8,7 @@
 # to docs/bench/few-shot/<task>-<target>-<agent>-<N>.json, the table to
 # docs/bench/few-shot/<task>-<target>.md (success, Wilson 95 % interval).
 set -euo pipefail
+source "$(dirname "$0")/bc_recipe.sh"  # recipe TASK: joint_bc's options for the task, as the shipped checkpoints'
 TASK=${1:-BottlePump}; SOURCE=${2:-WujiHand}; TARGET=${3:-AllegroHand}; EPISODES=${4:-20}
 NS=(${FEW_SHOT_N:-10 50 200})
 WORK=docs/bench/few-shot
@@ -22,7 +23,7 @@ for n in "${NS[@]}"; do
     kite-eval --agent kite --agent-opt "target_demos=$n" "${cell[@]}" --out "$pre-kite-$n.json" --overwrite >/dev/null
   fi
   if [[ -z "${SKIP_JOINT_BC:-}" ]]; then
-    kite-baselines train joint_bc --task "$TASK" --source "$TARGET" --demos "$n"
+    kite-baselines train joint_bc --task "$TASK" --source "$TARGET" --demos "$n" $(recipe "$TASK")
     kite-eval --agent joint_bc --agent-opt "demos=$n" --task "$TASK" --source "$TARGET" --target "$TARGET" \
       --episodes "$EPISODES" --quiet "${workers[@]}" --out "$pre-joint_bc-$n.json" --overwrite >/dev/null
   fi

@@ -15,12 +15,7 @@ DEMOS=${DEMOS:-40}
 STEPS=${STEPS:-1000}
 out_args=()
 [[ -n "$OUT" ]] && out_args=(--out "$OUT")
-recipe() {  # the BC options of a task
-  case "$1" in
-    KeyboardPress) echo --layout --anchor part --qpos-noise 0.02 --qpos-dropout 0 ;;
-    *) ;;
-  esac
-}
+source "$(dirname "$0")/bc_recipe.sh"  # recipe TASK: the BC options of a task
 kite-baselines train joint_bc --task CubePick --source Gripper --demos 400 "${out_args[@]}"
 kite-baselines train joint_bc --task KeyboardPress --source WujiHand --demos 400 --steps 8000 $(recipe KeyboardPress) "${out_args[@]}"
 kite-baselines train joint_bc --task BottlePump --source WujiHand --demos 400 "${out_args[@]}"

@@ -165,6 +165,23 @@ def test_shipped_checkpoints_stay_within_20_mb():
     assert 0 < total <= 20 * 1024 * 1024, f"{total / 2**20:.1f} MB of shipped checkpoints"
 
 
+def test_few_shot_frames_keep_the_source_and_target_episodes_apart():
+    """The few-shot fine-tune trains on the source's frames and the target's together
+    (``Frames.concat``): episode indices are numbered on, so the held-out split and the
+    first-frame labels never join a source episode to a target one."""
+    from kite_agents.train_policy import Frames
+
+    def part(episodes: list[int]) -> Frames:
+        n = len(episodes)
+        return Frames(np.zeros((n, 4, 3), np.float32), np.zeros((n, 4, 1), np.float32),
+                      np.zeros((n, MAX_PATCHES, 8), np.float32), np.zeros((n, MAX_PATCHES, 8), np.float32),
+                      np.array(episodes))
+
+    both = Frames.concat([part([0, 0, 1, 1, 1]), part([0, 0, 1])])
+    assert both.episode.tolist() == [0, 0, 1, 1, 1, 2, 2, 3]
+    assert both.labels.shape == (8, MAX_PATCHES, 8)
+
+
 def test_missing_few_shot_policy_names_its_fine_tuning_command():
     env = gym.make("KITE/BottlePump-AllegroHand-v0")
     with pytest.raises(MissingCheckpointError, match="kite-train policy --task BottlePump --source WujiHand "
