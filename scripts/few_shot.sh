@@ -47,8 +47,8 @@ first = read_results(kite_runs[0])
 kite0 = first["cells"][0]
 head = (f"Few-shot, {kite0['task']} {kite0['source']} -> {kite0['target']}, {kite0['summary']['episodes']} episodes per entry "
         f"(evaluation seeds from {first['protocol']['first_seed']}). kite: pi of {kite0['source']} "
-        "fine-tuned on N target demonstrations (N = 0: zero-shot, the shipped pi); joint_bc: trained in-domain on the "
-        f"same N target demonstrations. `bash scripts/few_shot.sh {kite0['task']} {kite0['source']} {kite0['target']} "
+        "fine-tuned on N target demonstrations beside its 400 source ones (N = 0: zero-shot, the shipped pi); joint_bc: "
+        f"trained in-domain on the same N target demonstrations (the task's BC recipe). `bash scripts/few_shot.sh {kite0['task']} {kite0['source']} {kite0['target']} "
         f"{kite0['summary']['episodes']}`")
 lines = [head, "",
          "| N target demos | kite | joint_bc (in-domain) |", "|---|---|---|"]
