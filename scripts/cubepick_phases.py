@@ -50,7 +50,7 @@ def trace_line(env: gym.Env, agent, step: int, qpos: np.ndarray, action: np.ndar
     mm = lambda v: ",".join(f"{1000 * x:.0f}" for x in v)  # noqa: E731
     parts = [f"step {step:3d}"]
     for patch, point in zip(asked, chosen):
-        link = mujoco.mj_id2name(base.model, mujoco.mjtObj.mjOBJ_BODY, int(body[point]))
+        link = mujoco.mj_id2name(embodiment.model, mujoco.mjtObj.mjOBJ_BODY, int(body[point]))  # the robot's own ids
         parts.append(f"ask ({mm(patch[:3] - cube)}) n({','.join(f'{x:.1f}' for x in patch[3:6])}) {link} "
                      f"commanded {1000 * np.linalg.norm(commanded[point] - patch[:3]):.0f} "
                      f"now {1000 * np.linalg.norm(present[point] - patch[:3]):.0f}")
