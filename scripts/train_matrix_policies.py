@@ -1,4 +1,4 @@
-"""Train the intent policy pi of every (task, source) the matrix needs, one after another.
+"""Train the intent policy pi (or ``joint_bc``) of every (task, source) the matrix needs, one after another.
 
 The grid needs three policies (CubePick from the Gripper, KeyboardPress and BottlePump
 from the WujiHand); the matrix (every ordered pair of built-ins) needs one per (task,
@@ -13,6 +13,13 @@ at 0.38 MB keep the shipped checkpoints under the issue's 20 MB).
 Each policy takes 10-20 min on one core (recording the source's demonstrations with the
 scripted expert, then 3000 gradient steps), so all 17 take hours: the script resumes
 where it stopped (a policy already in ``--out`` is skipped).
+
+``--agent joint_bc`` does the same for the source-space BC baseline, with the grid's
+recipe of each task (``scripts/bc_recipe.sh``; KeyboardPress 8000 steps as on the grid,
+the other tasks 2000); ``--ship`` then copies them into ``baselines/checkpoints/``
+through ``scripts/ship_baselines.py``:
+
+    python scripts/train_matrix_policies.py --agent joint_bc --out DIR
 """
 
 from __future__ import annotations
@@ -29,6 +36,29 @@ from kite_agents.evaluation.cells import matrix_cells
 
 SHIPPED = checkpoints.SHIPPED_DIR
 TASK_ORDER = ("KeyboardPress", "CubePick", "BottlePump")  # the tasks kite does best first
+BC_STEPS = {"KeyboardPress": 8000}  # the grid's joint_bc (scripts/train_baselines.sh); else 2000
+SCRIPTS = Path(__file__).resolve().parent
+
+
+def bc_recipe(task: str) -> list[str]:
+    """The task's joint_bc options, read from ``bc_recipe.sh`` (the one copy of the recipe)."""
+    out = subprocess.run(["bash", "-c", f'source "{SCRIPTS / "bc_recipe.sh"}"; recipe {task}'],
+                         check=True, capture_output=True, text=True).stdout.split()
+    return out + ["--steps", str(BC_STEPS.get(task, 2000))]
+
+
+def job(agent: str, task: str, source: str, demos: int, out: Path) -> tuple[Path, Path, list[str]]:
+    """(shipped path, trained path, command) of one (task, source)'s checkpoint."""
+    if agent == "joint_bc":
+        from kite_baselines import bc, joint_bc
+
+        name = joint_bc.checkpoint_name(task, source, demos)
+        cmd = ["kite-baselines", "train", "joint_bc", "--task", task, "--source", source,
+               "--demos", str(demos), *bc_recipe(task), "--out", str(out)]
+        return bc.SHIPPED_DIR / name, out / name, cmd
+    name = checkpoints.policy_file(task, source)
+    cmd = ["kite-train", "policy", "--task", task, "--source", source, "--demos", str(demos), "--out", str(out)]
+    return SHIPPED / name, out / name, cmd
 
 
 def matrix_pairs() -> list[tuple[str, str]]:
@@ -58,12 +88,16 @@ def ship(out: Path) -> list[str]:
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--agent", choices=("kite", "joint_bc"), default="kite",
+                        help="kite: the intent policy pi; joint_bc: the source-space BC baseline")
     parser.add_argument("--out", required=True, help="folder for the trained policies (resumable)")
     parser.add_argument("--demos", type=int, default=400)
     parser.add_argument("--ship", action="store_true", help="copy the finished ones into the package, float16")
     parser.add_argument("--only", nargs="*", metavar="TASK:SOURCE", help="train just these pairs")
     args = parser.parse_args()
     out = Path(args.out).expanduser()
+    if args.ship and args.agent == "joint_bc":
+        return subprocess.call([sys.executable, str(SCRIPTS / "ship_baselines.py"), str(out)])
     if args.ship:
         for name in ship(out):
             print(f"shipped {name}")
@@ -74,17 +108,15 @@ def main() -> int:
     if args.only:
         wanted = [tuple(p.split(":")) for p in args.only]
     for task, source in wanted:
-        name = checkpoints.policy_file(task, source)
-        if (SHIPPED / name).exists() or (out / name).exists():
+        shipped, trained, cmd = job(args.agent, task, source, args.demos, out)
+        if shipped.exists() or trained.exists():
             continue
         start = time.perf_counter()
-        cmd = ["kite-train", "policy", "--task", task, "--source", source, "--demos", str(args.demos),
-               "--out", str(out)]
         print(" ".join(cmd), flush=True)
         rc = subprocess.call(cmd)
         seconds = time.perf_counter() - start
         with log.open("a") as f:
-            f.write(json.dumps({"task": task, "source": source, "demos": args.demos, "rc": rc,
+            f.write(json.dumps({"agent": args.agent, "task": task, "source": source, "demos": args.demos, "rc": rc,
                                 "seconds": round(seconds, 1)}) + "\n")
         print(f"{task} {source}: rc {rc}, {seconds:.0f} s", flush=True)
     return 0
