@@ -15,9 +15,9 @@ DEMOS=${DEMOS:-40}
 STEPS=${STEPS:-1000}
 out_args=()
 [[ -n "$OUT" ]] && out_args=(--out "$OUT")
-source "$(dirname "$0")/bc_recipe.sh"  # recipe TASK: the BC options of a task
+source "$(dirname "$0")/bc_recipe.sh"  # recipe TASK, recipe_steps TASK: the BC options and steps of a task
 kite-baselines train joint_bc --task CubePick --source Gripper --demos 400 "${out_args[@]}"
-kite-baselines train joint_bc --task KeyboardPress --source WujiHand --demos 400 --steps 8000 $(recipe KeyboardPress) "${out_args[@]}"
+kite-baselines train joint_bc --task KeyboardPress --source WujiHand --demos 400 --steps "$(recipe_steps KeyboardPress)" $(recipe KeyboardPress) "${out_args[@]}"
 kite-baselines train joint_bc --task BottlePump --source WujiHand --demos 400 "${out_args[@]}"
 for cell in "CubePick Gripper BarrettHand" "CubePick Gripper AllegroHand" "CubePick Gripper WujiHand" \
             "KeyboardPress WujiHand BarrettHand" "KeyboardPress WujiHand AllegroHand" "KeyboardPress WujiHand Composite" \

@@ -15,8 +15,8 @@ scripted expert, then 3000 gradient steps), so all 17 take hours: the script res
 where it stopped (a policy already in ``--out`` is skipped).
 
 ``--agent joint_bc`` does the same for the source-space BC baseline, with the grid's
-recipe of each task (``scripts/bc_recipe.sh``; KeyboardPress 8000 steps as on the grid,
-the other tasks 2000); ``--ship`` then copies them into ``baselines/checkpoints/``
+recipe of each task (``scripts/bc_recipe.sh``: its options and steps, KeyboardPress 8000 as
+on the grid, the other tasks 2000); ``--ship`` then copies them into ``baselines/checkpoints/``
 through ``scripts/ship_baselines.py``:
 
     python scripts/train_matrix_policies.py --agent joint_bc --out DIR
@@ -36,15 +36,13 @@ from kite_agents.evaluation.cells import matrix_cells
 
 SHIPPED = checkpoints.SHIPPED_DIR
 TASK_ORDER = ("KeyboardPress", "CubePick", "BottlePump")  # the tasks kite does best first
-BC_STEPS = {"KeyboardPress": 8000}  # the grid's joint_bc (scripts/train_baselines.sh); else 2000
 SCRIPTS = Path(__file__).resolve().parent
 
 
 def bc_recipe(task: str) -> list[str]:
-    """The task's joint_bc options, read from ``bc_recipe.sh`` (the one copy of the recipe)."""
-    out = subprocess.run(["bash", "-c", f'source "{SCRIPTS / "bc_recipe.sh"}"; recipe {task}'],
-                         check=True, capture_output=True, text=True).stdout.split()
-    return out + ["--steps", str(BC_STEPS.get(task, 2000))]
+    """The task's joint_bc options and steps, read from ``bc_recipe.sh`` (the one copy of the recipe)."""
+    script = f'source "{SCRIPTS / "bc_recipe.sh"}"; recipe {task}; echo --steps "$(recipe_steps {task})"'
+    return subprocess.run(["bash", "-c", script], check=True, capture_output=True, text=True).stdout.split()
 
 
 def job(agent: str, task: str, source: str, demos: int, out: Path) -> tuple[Path, Path, list[str]]:
