@@ -41,11 +41,17 @@ def train_command(args: argparse.Namespace) -> int:
               "qpos_dropout": args.qpos_dropout}
     if not 0 <= args.qpos_dropout <= 1 or args.qpos_noise < 0:
         raise SystemExit("kite-baselines: --qpos-noise must be >= 0 and --qpos-dropout within 0..1")
+    if not args.action_noise >= 0:
+        raise SystemExit(f"kite-baselines: --action-noise must be >= 0 (m), got {args.action_noise}")
+    if args.action_noise and args.baseline != "joint_bc":
+        raise SystemExit(f"kite-baselines: --action-noise applies to joint_bc's source demonstrations, not to {args.baseline}")
     meta = {"suite_version": kite_envs.__version__, "task": task, "source": source, "demos": args.demos,
             "steps": args.steps, "seed": args.seed, "recipe": recipe}
     if args.baseline == "joint_bc":
         from kite_baselines import joint_bc
 
+        if args.action_noise:
+            recipe["action_noise"] = args.action_noise  # recorded in the checkpoint's recipe
         result = joint_bc.train(task, source, demos=args.demos, steps=args.steps, seed=args.seed, **recipe)
         name = joint_bc.checkpoint_name(task, source, args.demos)
     else:
@@ -94,6 +100,10 @@ def build_parser() -> argparse.ArgumentParser:
     recipe.add_argument("--layout", action="store_true", help="add the cloud's layout direction to the input")
     recipe.add_argument("--anchor", choices=("cloud", "part"), default="cloud",
                         help="wrist x, y relative to the cloud's centre or to the flagged part (default %(default)s)")
+    recipe.add_argument("--action-noise", type=float, default=0.0, metavar="M",
+                        help="joint_bc: train on demonstrations recorded with this much noise (m) injected into the "
+                             "executed wrist targets, the expert's targets as labels (DART; kite_envs.demos.ActionNoise); "
+                             "default 0, the plain demonstrations")
     return parser
 
 

@@ -59,12 +59,14 @@ def map_joints(q: np.ndarray, source: Embodiment, target: Embodiment) -> np.ndar
 
 
 def train(task: str, source: str, demos: int = 400, steps: int = 2000, seed: int = 0,
-          progress: bool = True, **recipe: Any) -> bc.Training:
+          progress: bool = True, action_noise: float = 0.0, **recipe: Any) -> bc.Training:
     """Fit ``joint_bc`` for (task, source) on ``demos`` expert episodes of the source
-    (``recipe``: :func:`bc.train`'s options)."""
+    (``recipe``: :func:`bc.train`'s options; ``action_noise`` > 0: episodes recorded with
+    that much noise (m) injected into the executed wrist targets, the expert's as labels,
+    :class:`kite_envs.demos.ActionNoise`)."""
     from kite_envs import demos as demo_io
 
-    dataset = demo_io.load_or_record(task, source, demos, progress=progress)
+    dataset = demo_io.load_or_record(task, source, demos, progress=progress, action_noise=action_noise)
     frames = bc.dataset_frames(dataset, max_episodes=demos)
     return bc.train(frames, steps=steps, seed=seed, progress=progress, desc=f"joint_bc {task} {source}", **recipe)
 

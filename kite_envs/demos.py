@@ -79,9 +79,37 @@ def episode_seeds(dataset: Any, episodes: int | None = None) -> list[int]:
     return [int(m["seed"]) for m in dataset.storage.get_episode_metadata(range(count))]
 
 
-def dataset_id(task: str, embodiment: str) -> str:
-    """``kite/<task>-<embodiment>-expert-v1`` in lower case (Minari's id form)."""
-    return f"kite/{task.lower()}-{embodiment.lower()}-expert-v1"
+def dataset_id(task: str, embodiment: str, action_noise: float = 0.0) -> str:
+    """``kite/<task>-<embodiment>-expert-v1`` in lower case (Minari's id form); with
+    ``action_noise`` (m) ``kite/<task>-<embodiment>-expert-noise<mm>mm-v1``."""
+    noise = f"-noise{1000 * action_noise:g}mm" if action_noise else ""
+    return f"kite/{task.lower()}-{embodiment.lower()}-expert{noise}-v1"
+
+
+NOISE_TIME_CONSTANT = 5.0  # control steps: the injected noise drifts, as a cloned policy's error does
+NOISE_ROTATION_PER_M = 5.0  # rad of wrist-rotation noise per m of translation noise (1 cm -> 2.9 degrees)
+
+
+class ActionNoise:
+    """Noise injected into the executed wrist targets while the label stays the expert's
+    (DART, Laskey et al. 2017): the demonstrations then show how the expert's absolute
+    joint targets bring a hand that is off its plan back onto it, the states a cloned
+    policy reaches by its own errors. A stationary Ornstein-Uhlenbeck process per wrist
+    joint (time constant :data:`NOISE_TIME_CONSTANT` steps): ``sigma`` m on the three
+    translations, ``sigma *`` :data:`NOISE_ROTATION_PER_M` rad on the three rotations; the
+    hand joints are left clean. Seeded by the episode seed."""
+
+    def __init__(self, sigma: float, seed: int) -> None:
+        self.scale = sigma * np.array([1.0, 1.0, 1.0] + [NOISE_ROTATION_PER_M] * 3)
+        self.rng = np.random.default_rng([seed, 0xDA27])
+        self.decay = float(np.exp(-1.0 / NOISE_TIME_CONSTANT))
+        self.state = self.scale * self.rng.standard_normal(6)
+
+    def __call__(self, action: np.ndarray) -> np.ndarray:
+        self.state = self.decay * self.state + np.sqrt(1 - self.decay ** 2) * self.scale * self.rng.standard_normal(6)
+        noisy = np.array(action, dtype=np.float64)
+        noisy[:6] += self.state
+        return noisy.astype(np.asarray(action).dtype)
 
 
 def _frame_info(info: dict[str, Any], link_index: dict[str, int]) -> dict[str, np.ndarray]:
@@ -105,18 +133,22 @@ def _stack(frames: list[dict[str, Any]]) -> dict[str, np.ndarray]:
     return {key: np.stack([f[key] for f in frames]) for key in frames[0]}
 
 
-def record_episode(env: gym.Env, expert: Any, seed: int, link_index: dict[str, int]):
-    """One expert episode as a ``minari`` ``EpisodeBuffer``; also returns its success."""
+def record_episode(env: gym.Env, expert: Any, seed: int, link_index: dict[str, int], action_noise: float = 0.0):
+    """One expert episode as a ``minari`` ``EpisodeBuffer``; also returns its success.
+    With ``action_noise`` (m, see :class:`ActionNoise`) the env executes the noisy
+    targets and the buffer stores the expert's own as the actions."""
     from minari.data_collector import EpisodeBuffer
 
     obs, info = env.reset(seed=seed)
     expert.reset()
+    noise = ActionNoise(action_noise, seed) if action_noise else None
     observations, infos = [obs], [_frame_info(info, link_index)]
     actions, rewards, terminations, truncations = [], [], [], []
     done = False
     while not done:
         action = expert.act(obs)
-        obs, reward, terminated, truncated, info = env.step(action)
+        executed = env.unwrapped.embodiment.clip(noise(action)).astype(action.dtype) if noise else action
+        obs, reward, terminated, truncated, info = env.step(executed)
         observations.append(obs)
         infos.append(_frame_info(info, link_index))
         actions.append(action)
@@ -132,8 +164,12 @@ def record_episode(env: gym.Env, expert: Any, seed: int, link_index: dict[str, i
 
 def record(task: str, embodiment: str, episodes: int, seed_start: int = 0, num_points: int = 512,
            only_success: bool = False, data_path: str | None = None, progress: bool = True,
-           dataset_name: str | None = None, overwrite: bool = False) -> Any:
+           dataset_name: str | None = None, overwrite: bool = False, action_noise: float = 0.0) -> Any:
     """Record ``episodes`` expert episodes and write them as a Minari dataset (returned).
+
+    ``action_noise`` (m; default 0): record with noise injected into the executed wrist
+    targets, the expert's own targets stored as the actions (:class:`ActionNoise`); the
+    default id then says so (:func:`dataset_id`).
 
     ``embodiment``: a registered name (built-in or imported). The dataset id is
     ``dataset_name`` or :func:`dataset_id`; an existing one raises
@@ -143,17 +179,20 @@ def record(task: str, embodiment: str, episodes: int, seed_start: int = 0, num_p
 
     Raises:
         ImportError: Minari is not installed (the message names the install command).
-        ValueError: ``episodes`` < 1, or seeds outside the demonstration range.
+        ValueError: ``episodes`` < 1, seeds outside the demonstration range, or a
+            negative ``action_noise``.
         DatasetExistsError: the id is taken and ``overwrite`` is False.
     """
     minari = _minari()
     if not isinstance(episodes, int) or episodes < 1:
         raise ValueError(f"episodes must be a positive int, got {episodes!r}")
+    if not action_noise >= 0:
+        raise ValueError(f"action_noise must be >= 0 (m), got {action_noise!r}")
     if seed_start < 0 or seed_start + episodes > TRAIN_SEED_END:
         raise ValueError(f"demonstration seeds must lie in [0, {TRAIN_SEED_END}); evaluation seeds are reserved")
     if data_path:
         os.environ["MINARI_DATASETS_PATH"] = os.path.abspath(data_path)
-    name = dataset_name or dataset_id(task, embodiment)
+    name = dataset_name or dataset_id(task, embodiment, action_noise)
     from minari.storage import get_dataset_path
 
     target = get_dataset_path(name)
@@ -170,7 +209,7 @@ def record(task: str, embodiment: str, episodes: int, seed_start: int = 0, num_p
     while len(buffers) < episodes:
         if seed >= TRAIN_SEED_END:
             raise RuntimeError("ran out of demonstration seeds")
-        buffer, success = record_episode(env, expert, seed, link_index)
+        buffer, success = record_episode(env, expert, seed, link_index, action_noise)
         seed += 1
         successes += success
         if success or not only_success:
@@ -182,7 +221,8 @@ def record(task: str, embodiment: str, episodes: int, seed_start: int = 0, num_p
         minari.delete_dataset(name)
     description = json.dumps({"env_id": env_id, "link_names": list(robot_links), "max_contacts": MAX_CONTACTS,
                               "seeds": [seed_start, seed - 1], "only_success": only_success,
-                              "expert_successes": successes, "expert_episodes": seed - seed_start})
+                              "expert_successes": successes, "expert_episodes": seed - seed_start,
+                              "action_noise": action_noise})
     dataset = minari.create_dataset_from_buffers(
         dataset_id=name, buffer=buffers, env=env, algorithm_name="kite_envs.experts.ScriptedExpert",
         eval_env=env, author="KITE suite", code_permalink="kite_envs/demos.py", description=description,
@@ -191,19 +231,22 @@ def record(task: str, embodiment: str, episodes: int, seed_start: int = 0, num_p
     return dataset
 
 
-def load_or_record(task: str, embodiment: str, episodes: int, progress: bool = True) -> Any:
-    """The dataset :func:`dataset_id` of (task, embodiment) if it holds at least
-    ``episodes`` episodes, else a fresh recording of ``episodes`` (replacing it).
-    What training commands use so that a fresh machine needs no separate step."""
+def load_or_record(task: str, embodiment: str, episodes: int, progress: bool = True,
+                   action_noise: float = 0.0) -> Any:
+    """The dataset :func:`dataset_id` of (task, embodiment, action_noise) if it holds at
+    least ``episodes`` episodes, else a fresh recording of ``episodes`` (replacing it).
+    What training commands use so that a fresh machine needs no separate step. Noisy
+    recordings keep their successful episodes only (a failed one is the noise's doing)."""
     minari = _minari()
-    name = dataset_id(task, embodiment)
+    name = dataset_id(task, embodiment, action_noise)
     try:
         dataset = minari.load_dataset(name)
     except Exception:  # noqa: BLE001 - Minari raises several types for a missing dataset
         dataset = None
     if dataset is None or dataset.total_episodes < episodes:
         print(f"recording {episodes} expert demonstrations ({name})")
-        dataset = record(task, embodiment, episodes, overwrite=True, progress=progress)
+        dataset = record(task, embodiment, episodes, overwrite=True, progress=progress, action_noise=action_noise,
+                         only_success=bool(action_noise))
     return dataset
 
 
@@ -224,6 +267,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed-start", type=int, default=0)
     parser.add_argument("--num-points", type=_positive, default=512)
     parser.add_argument("--only-success", action="store_true", help="keep successful episodes only")
+    parser.add_argument("--action-noise", type=float, default=0.0, metavar="M",
+                        help="noise (m) injected into the executed wrist targets, the expert's targets kept as the "
+                             "labels (DART; rotations get 5 rad per m); default 0")
     parser.add_argument("--data-path", help="folder for the dataset (default: Minari's)")
     parser.add_argument("--dataset-id", help="default: kite/<task>-<embodiment>-expert-v1 in lower case, "
                                              "e.g. kite/cubepick-gripper-expert-v1")
@@ -246,7 +292,8 @@ def main(argv: list[str] | None = None) -> int:
                 raise ValueError(f"{', '.join(given(args))} apply to robot files, not to the embodiment name {text!r}")
             name = kite_envs.embodiments.canonical_name(text)
         dataset = record(args.task, name, args.episodes, args.seed_start, args.num_points, args.only_success,
-                         args.data_path, dataset_name=args.dataset_id, overwrite=args.overwrite)
+                         args.data_path, dataset_name=args.dataset_id, overwrite=args.overwrite,
+                         action_noise=args.action_noise)
     except (ValueError, DatasetExistsError, gym.error.Error) as err:  # RobotFileError is a ValueError
         print(f"kite-demos: error: {err}", file=sys.stderr)
         return 2

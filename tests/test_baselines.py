@@ -193,3 +193,8 @@ def test_bc_recipe_options_are_checked_before_training():
         cli.main(["train", "joint_bc", "--task", "KeyboardPress", "--source", "WujiHand", "--qpos-dropout", "2"])
     with pytest.raises(SystemExit):  # argparse: not one of the anchors
         cli.main(["train", "joint_bc", "--task", "KeyboardPress", "--source", "WujiHand", "--anchor", "key"])
+    with pytest.raises(SystemExit, match="--action-noise must be >= 0"):
+        cli.main(["train", "joint_bc", "--task", "KeyboardPress", "--source", "WujiHand", "--action-noise", "-1"])
+    with pytest.raises(SystemExit, match="--action-noise applies to joint_bc's source demonstrations, not to retarget"):
+        cli.main(["train", "retarget", "--task", "KeyboardPress", "--source", "WujiHand", "--target", "Gripper",
+                  "--action-noise", "0.001"])

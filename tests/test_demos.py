@@ -104,3 +104,25 @@ def test_cli_records_an_imported_robot_file_with_its_options(tmp_path, monkeypat
     names = demos.link_names(dataset)
     assert "palm" in names and "upper_arm" not in names  # the arm was dropped
     assert dataset.spec.action_space.shape == (9,)
+
+
+def test_noise_injected_demos_store_the_experts_targets_not_the_executed_ones(tmp_path, monkeypatch):
+    """DART-style recording: the hand is pushed off the plan, the labels stay the expert's."""
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path))
+    assert demos.dataset_id("BottlePump", "WujiHand", 0.002) == "kite/bottlepump-wujihand-expert-noise2mm-v1"
+    clean = demos.record("KeyboardPress", "Gripper", 1, num_points=32, progress=False)
+    noisy = demos.record("KeyboardPress", "Gripper", 1, num_points=32, progress=False, action_noise=0.004)
+    assert noisy.spec.dataset_id == "kite/keyboardpress-gripper-expert-noise4mm-v1"
+    assert json.loads(noisy.storage.metadata["description"])["action_noise"] == 0.004
+    a, b = next(clean.iterate_episodes()), next(noisy.iterate_episodes())
+    steps = min(len(a.actions), len(b.actions))
+    # the expert's plan is fixed at reset: the same targets at every step, whatever the state
+    np.testing.assert_allclose(a.actions[:steps], b.actions[:steps])
+    drift = np.abs(a.observations["qpos"][1:steps, :3] - b.observations["qpos"][1:steps, :3]).max()
+    assert 0.001 < drift < 0.05  # the wrist went off the plan by millimetres, not by nothing or metres
+    # the same episode seed gives the same noise
+    first = [demos.ActionNoise(0.004, 3)(np.zeros(7, np.float32)) for _ in range(2)]
+    np.testing.assert_array_equal(first[0], first[1])
+    assert np.all(first[0][6:] == 0) and np.abs(first[0][:3]).max() > 0  # the wrist only
+    with pytest.raises(ValueError, match="action_noise must be >= 0"):
+        demos.record("KeyboardPress", "Gripper", 1, action_noise=-0.01)
