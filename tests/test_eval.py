@@ -208,6 +208,34 @@ def test_heatmap_of_many_cells_has_a_panel_per_agent_and_task(real_run, tmp_path
     assert min(width, height) > 400 and width < 3 * height  # 2 x 2 panels of 6 x 6, not a strip of 60 columns
 
 
+def _few_shot_doc(agent: str, n: int, wins: int, source: str, target: str, episodes: int = 20) -> dict:
+    option = {"kite": "target_demos", "joint_bc": "demos"}[agent]
+    summary = {"episodes": episodes, "successes": wins, "errors": 0, "rate": wins / episodes,
+               "wilson": list(R.wilson_interval(wins, episodes))}
+    return {"agents": [{"name": agent, "options": {option: n} if n else {}}],
+            "cells": [{"agent": agent, "task": "KeyboardPress", "source": source, "target": target, "summary": summary}]}
+
+
+def test_few_shot_table_says_where_target_demos_change_kite(tmp_path):
+    docs = [_few_shot_doc("kite", 0, 20, "WujiHand", "AllegroHand"), _few_shot_doc("kite", 10, 12, "WujiHand", "AllegroHand"),
+            _few_shot_doc("kite", 50, 17, "WujiHand", "AllegroHand"),
+            _few_shot_doc("joint_bc", 10, 3, "AllegroHand", "AllegroHand")]  # in-domain: found by (task, target)
+    table = report.few_shot_table(docs).splitlines()
+    assert table[0] == ("| task | source → target | kite N=0 | kite N=10 | kite N=50 | joint_bc N=10 | "
+                        "kite with N vs zero-shot |")
+    # 12/20 [39-78] lies below 20/20 [84-100]; 17/20 [64-95] overlaps it
+    assert table[2] == ("| KeyboardPress | WujiHand → AllegroHand | 100 % [84–100] 20/20 | 60 % [39–78] 12/20 | "
+                        "85 % [64–95] 17/20 | 15 % [5–36] 3/20 | 10: lower, 50: same |")
+    import matplotlib.image
+
+    image = matplotlib.image.imread(report.few_shot_plot(docs, tmp_path / "fs.png"))
+    assert image.shape[0] > 100 and image.shape[1] > 100
+    with pytest.raises(ValueError, match="two kite runs with N = 10"):
+        report.few_shot_table(docs + [_few_shot_doc("kite", 10, 1, "WujiHand", "AllegroHand")])
+    with pytest.raises(ValueError, match="without the kite runs of its cell"):
+        report.few_shot_table(docs + [_few_shot_doc("joint_bc", 10, 1, "BarrettHand", "BarrettHand")])
+
+
 # ----------------------------------------------------------------------------- journal
 def test_journal_torn_line_duplicates_and_a_different_run(real_run, tmp_path):
     out, doc = real_run

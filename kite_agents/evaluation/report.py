@@ -142,3 +142,124 @@ def heatmap(doc: dict[str, Any], path: str | Path) -> Path:
     fig.savefig(path, dpi=120, bbox_inches="tight")
     plt.close(fig)
     return path
+
+
+# ----------------------------------------------------------------------------- few-shot
+FewShotKey = tuple[str, str, str]  # (task, source, target) of the transfer cell
+
+
+def _few_shot_n(doc: dict[str, Any]) -> int:
+    """N of a few-shot run: kite's ``target_demos`` option, joint_bc's ``demos``."""
+    options = doc["agents"][0]["options"]
+    return int(options.get("target_demos", options.get("demos", 0)))
+
+
+def few_shot_runs(docs: list[dict[str, Any]]) -> dict[FewShotKey, dict[str, dict[int, dict[str, Any]]]]:
+    """Index few-shot results files (one agent, one cell each, as ``scripts/few_shot.sh``
+    writes them) by transfer cell, agent and N. joint_bc runs in-domain on the target, so
+    its cell is found by (task, target) among the kite runs' cells. Two runs of the same
+    (cell, agent, N) are refused."""
+    runs: dict[FewShotKey, dict[str, dict[int, dict[str, Any]]]] = {}
+    in_domain: list[tuple[dict[str, Any], int]] = []
+    for doc in docs:
+        if len(doc["cells"]) != 1:
+            raise ValueError(f"a few-shot results file has one cell, this one has {len(doc['cells'])}")
+        cell = doc["cells"][0]
+        if cell["source"] == cell["target"]:
+            in_domain.append((cell, _few_shot_n(doc)))
+            continue
+        slot = runs.setdefault((cell["task"], cell["source"], cell["target"]), {}).setdefault(cell["agent"], {})
+        n = _few_shot_n(doc)
+        if n in slot:
+            raise ValueError(f"two {cell['agent']} runs with N = {n} on {cell['task']} {cell['source']} -> {cell['target']}")
+        slot[n] = cell["summary"]
+    for cell, n in in_domain:
+        keys = [k for k in runs if (k[0], k[2]) == (cell["task"], cell["target"])]
+        if not keys:
+            raise ValueError(f"an in-domain {cell['agent']} run on {cell['task']} {cell['target']} without the kite runs of its cell")
+        for key in keys:
+            slot = runs[key].setdefault(cell["agent"], {})
+            if n in slot:
+                raise ValueError(f"two {cell['agent']} runs with N = {n} on {cell['task']} {cell['target']}")
+            slot[n] = cell["summary"]
+    return runs
+
+
+def _overlap(a: dict[str, Any], b: dict[str, Any]) -> bool:
+    return a["wilson"][0] <= b["wilson"][1] and b["wilson"][0] <= a["wilson"][1]
+
+
+def few_shot_verdict(by_n: dict[int, dict[str, Any]]) -> str:
+    """How kite fine-tuned on N target demonstrations compares with kite zero-shot (N = 0):
+    ``higher``/``lower`` where the Wilson 95 % intervals do not overlap, ``same`` where
+    they do (a conservative test: non-overlapping intervals differ at p < 0.05)."""
+    if 0 not in by_n:
+        return "no zero-shot run"
+    parts = []
+    for n in sorted(k for k in by_n if k):
+        s, zero = by_n[n], by_n[0]
+        word = "same" if _overlap(s, zero) else ("higher" if s["rate"] > zero["rate"] else "lower")
+        parts.append(f"{n}: {word}")
+    return ", ".join(parts) or "no fine-tuned run"
+
+
+def few_shot_table(docs: list[dict[str, Any]]) -> str:
+    """The few-shot table: a row per transfer cell, kite with N = 0 (zero-shot) and each
+    N target demonstrations, joint_bc trained in-domain on the same N, and the verdict of
+    :func:`few_shot_verdict` (kite with N vs zero-shot)."""
+    runs = few_shot_runs(docs)
+    ns = sorted({n for agents in runs.values() for by_n in agents.values() for n in by_n})
+    kite_ns = [n for n in ns if any(n in a.get("kite", {}) for a in runs.values())]
+    bc_ns = [n for n in ns if n and any(n in a.get("joint_bc", {}) for a in runs.values())]
+    head = (["task", "source → target"] + [f"kite N={n}" for n in kite_ns] + [f"joint_bc N={n}" for n in bc_ns]
+            + ["kite with N vs zero-shot"])
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for key in sorted(runs):
+        agents = runs[key]
+        row = [key[0], _setting(key)]
+        row += [format_rate(agents["kite"][n]) if n in agents.get("kite", {}) else "–" for n in kite_ns]
+        row += [format_rate(agents["joint_bc"][n]) if n in agents.get("joint_bc", {}) else "–" for n in bc_ns]
+        row.append(few_shot_verdict(agents.get("kite", {})))
+        lines.append("| " + " | ".join(row) + " |")
+    return "\n".join(lines)
+
+
+def few_shot_plot(docs: list[dict[str, Any]], path: str | Path) -> Path:
+    """A PNG panel per transfer cell: success (%) against N target demonstrations, kite
+    and joint_bc, with Wilson 95 % intervals as error bars."""
+    plt = _pyplot()
+    runs = few_shot_runs(docs)
+    keys = sorted(runs)
+    cols = min(3, len(keys))
+    rows = (len(keys) + cols - 1) // cols
+    fig, axes = plt.subplots(rows, cols, squeeze=False, figsize=(3.4 * cols, 2.7 * rows), sharey=True)
+    for ax in axes.flat[len(keys):]:
+        ax.set_visible(False)
+    for ax, key in zip(axes.flat, keys):
+        all_ns = sorted({n for by_n in runs[key].values() for n in by_n})
+        for agent, style in (("kite", "o-"), ("joint_bc", "s--")):
+            by_n = runs[key].get(agent, {})
+            if not by_n:
+                continue
+            ns = sorted(by_n)
+            rates = [100 * by_n[n]["rate"] for n in ns]
+            err = [[r - 100 * by_n[n]["wilson"][0] for n, r in zip(ns, rates)],
+                   [100 * by_n[n]["wilson"][1] - r for n, r in zip(ns, rates)]]
+            ax.errorbar([all_ns.index(n) for n in ns], rates, yerr=err, fmt=style, capsize=3, label=agent)
+        ax.set_xticks(range(len(all_ns)), [str(n) for n in all_ns])
+        ax.set_ylim(-5, 105)
+        ax.set_title(f"{key[0]}: {_setting(key, '->')}", fontsize=8)
+        ax.set_xlabel("N target demonstrations", fontsize=7)
+        ax.legend(fontsize=7)
+    for ax in axes[:, 0]:
+        ax.set_ylabel("success, %", fontsize=8)
+    episodes = sorted({s["episodes"] for a in runs.values() for by_n in a.values() for s in by_n.values()})
+    fig.suptitle(f"few-shot: success vs N target demonstrations ({'/'.join(map(str, episodes))} episodes per point, "
+                 "Wilson 95 %)", fontsize=9)
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120, bbox_inches="tight")
+    plt.close(fig)
+    return path
+
