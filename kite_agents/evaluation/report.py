@@ -82,6 +82,14 @@ def _pyplot() -> Any:
     return plt
 
 
+def _save(plt: Any, fig: Any, path: str | Path) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120, bbox_inches="tight")
+    plt.close(fig)
+    return path
+
+
 def _annotate(ax: Any, rates: Any) -> None:
     import numpy as np
 
@@ -137,11 +145,7 @@ def heatmap(doc: dict[str, Any], path: str | Path) -> Path:
         fig.colorbar(image, ax=axes, fraction=0.02, pad=0.02)
     if len(keys) <= MAX_STRIP_CELLS:
         fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120, bbox_inches="tight")
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path)
 
 
 # ----------------------------------------------------------------------------- few-shot
@@ -257,9 +261,5 @@ def few_shot_plot(docs: list[dict[str, Any]], path: str | Path) -> Path:
     fig.suptitle(f"few-shot: success vs N target demonstrations ({'/'.join(map(str, episodes))} episodes per point, "
                  "Wilson 95 %)", fontsize=9)
     fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120, bbox_inches="tight")
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path)
 
