@@ -20,6 +20,14 @@ on the grid, the other tasks 2000); ``--ship`` then copies them into ``baselines
 through ``scripts/ship_baselines.py``:
 
     python scripts/train_matrix_policies.py --agent joint_bc --out DIR
+
+``--agent retarget`` (or ``physics_retarget``) trains one checkpoint per matrix *cell*
+beyond the grid's nine (105 of them), as the grid's were (``scripts/train_baselines.sh``:
+the first 40 source demonstrations retargeted to the target, 1000 steps, the task's BC
+options). At 0.7-0.8 MB each they stay in ``--out`` (pass ``$KITE_DATA_DIR/checkpoints``,
+where ``kite-eval`` finds them), not in the package; 3-5 min each on one core:
+
+    python scripts/train_matrix_policies.py --agent retarget --out ~/.local/share/kite/checkpoints
 """
 
 from __future__ import annotations
@@ -32,17 +40,34 @@ import time
 from pathlib import Path
 
 from kite_agents import checkpoints
-from kite_agents.evaluation.cells import matrix_cells
+from kite_agents.evaluation.cells import grid_cells, matrix_cells
 
 SHIPPED = checkpoints.SHIPPED_DIR
 TASK_ORDER = ("KeyboardPress", "CubePick", "BottlePump")  # the tasks kite does best first
 SCRIPTS = Path(__file__).resolve().parent
 
 
-def bc_recipe(task: str) -> list[str]:
-    """The task's joint_bc options and steps, read from ``bc_recipe.sh`` (the one copy of the recipe)."""
-    script = f'source "{SCRIPTS / "bc_recipe.sh"}"; recipe {task}; echo --steps "$(recipe_steps {task})"'
+RETARGET_DEMOS, RETARGET_STEPS = 40, 1000  # the grid's (scripts/train_baselines.sh)
+
+
+def bc_recipe(task: str, steps: bool = True) -> list[str]:
+    """The task's joint_bc options (and steps), read from ``bc_recipe.sh`` (the one copy of the recipe)."""
+    script = f'source "{SCRIPTS / "bc_recipe.sh"}"; recipe {task}'
+    if steps:
+        script += f'; echo --steps "$(recipe_steps {task})"'
     return subprocess.run(["bash", "-c", script], check=True, capture_output=True, text=True).stdout.split()
+
+
+def cell_job(agent: str, task: str, source: str, target: str, out: Path) -> tuple[Path, Path, list[str]]:
+    """(shipped path, trained path, command) of one matrix cell's retarget / physics_retarget checkpoint."""
+    import kite_envs
+    from kite_baselines import bc
+
+    name = bc.target_checkpoint_name(agent, task, source, kite_envs.embodiments.load(target))
+    cmd = ["kite-baselines", "train", agent, "--task", task, "--source", source, "--target", target,
+           "--demos", str(RETARGET_DEMOS), "--steps", str(RETARGET_STEPS), *bc_recipe(task, steps=False),
+           "--out", str(out)]
+    return bc.SHIPPED_DIR / name, out / name, cmd
 
 
 def job(agent: str, task: str, source: str, demos: int, out: Path) -> tuple[Path, Path, list[str]]:
@@ -86,14 +111,18 @@ def ship(out: Path) -> list[str]:
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--agent", choices=("kite", "joint_bc"), default="kite",
-                        help="kite: the intent policy pi; joint_bc: the source-space BC baseline")
+    parser.add_argument("--agent", choices=("kite", "joint_bc", "retarget", "physics_retarget"), default="kite",
+                        help="kite: the intent policy pi; joint_bc: the source-space BC baseline (one per task and "
+                             "source); retarget, physics_retarget: one per matrix cell beyond the grid's")
     parser.add_argument("--out", required=True, help="folder for the trained policies (resumable)")
     parser.add_argument("--demos", type=int, default=400)
     parser.add_argument("--ship", action="store_true", help="copy the finished ones into the package, float16")
-    parser.add_argument("--only", nargs="*", metavar="TASK:SOURCE", help="train just these pairs")
+    parser.add_argument("--only", nargs="*", metavar="TASK:SOURCE[:TARGET]",
+                        help="train just these pairs (retarget: cells, or every cell of a pair)")
     args = parser.parse_args()
     out = Path(args.out).expanduser()
+    if args.ship and args.agent in ("retarget", "physics_retarget"):
+        parser.error(f"{args.agent}'s matrix checkpoints are not shipped (105 of them): --out is where kite-eval finds them")
     if args.ship and args.agent == "joint_bc":
         return subprocess.call([sys.executable, str(SCRIPTS / "ship_baselines.py"), str(out)])
     if args.ship:
@@ -102,11 +131,21 @@ def main() -> int:
         return 0
     out.mkdir(parents=True, exist_ok=True)
     log = out / "times.jsonl"
-    wanted = matrix_pairs()
-    if args.only:
-        wanted = [tuple(p.split(":")) for p in args.only]
-    for task, source in wanted:
-        shipped, trained, cmd = job(args.agent, task, source, args.demos, out)
+    per_cell = args.agent in ("retarget", "physics_retarget")
+    if per_cell:
+        grid = {(c.task, c.source, c.target) for c in grid_cells()}
+        wanted = [(c.task, c.source, c.target) for c in sorted(matrix_cells(), key=lambda c: (
+            TASK_ORDER.index(c.task), c.source, c.target)) if (c.task, c.source, c.target) not in grid]
+        if args.only:
+            wanted = [w for w in wanted if any(tuple(p.split(":")) == w[:len(p.split(":"))] for p in args.only)]
+    else:
+        wanted = matrix_pairs()
+        if args.only:
+            wanted = [tuple(p.split(":")) for p in args.only]
+    for key in wanted:
+        task, source = key[:2]
+        shipped, trained, cmd = (cell_job(args.agent, *key, out) if per_cell
+                                 else job(args.agent, task, source, args.demos, out))
         if shipped.exists() or trained.exists():
             continue
         start = time.perf_counter()
@@ -114,9 +153,11 @@ def main() -> int:
         rc = subprocess.call(cmd)
         seconds = time.perf_counter() - start
         with log.open("a") as f:
-            f.write(json.dumps({"agent": args.agent, "task": task, "source": source, "demos": args.demos, "rc": rc,
+            f.write(json.dumps({"agent": args.agent, "task": task, "source": source,
+                                "target": key[2] if per_cell else None,
+                                "demos": RETARGET_DEMOS if per_cell else args.demos, "rc": rc,
                                 "seconds": round(seconds, 1)}) + "\n")
-        print(f"{task} {source}: rc {rc}, {seconds:.0f} s", flush=True)
+        print(f"{' '.join(key)}: rc {rc}, {seconds:.0f} s", flush=True)
     return 0
 
 
