@@ -4,6 +4,7 @@ intervals and, per cell, whether kite with N differs from kite zero-shot (the in
 do not overlap). Reads the per-run results files ``scripts/few_shot.sh`` writes.
 
     python scripts/few_shot_table.py                       # docs/bench/few-shot/*.json
+    python scripts/few_shot_table.py --prefix docs/bench/few-shot/cubepick-allegrohand --out T.md --plot ''
     python scripts/few_shot_table.py FILES... --out T.md --plot P.png
 """
 
@@ -21,11 +22,20 @@ FOLDER = Path("docs/bench/few-shot")
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("results", nargs="*", type=Path, help=f"default: {FOLDER}/*.json")
+    parser.add_argument("--prefix", help="take the files PREFIX-*.json (one cell's runs, as few_shot.sh names them)")
     parser.add_argument("--out", type=Path, default=FOLDER / "table.md", help="Markdown table (default %(default)s)")
     parser.add_argument("--plot", type=Path, default=Path("docs/images/few_shot.png"),
                         help="PNG, a panel per cell (default %(default)s); '' for none")
     args = parser.parse_args()
-    paths = args.results or sorted(p for p in FOLDER.glob("*.json") if not p.name.endswith(".journal.jsonl"))
+    if args.prefix:
+        prefix = Path(args.prefix)
+        paths = sorted(prefix.parent.glob(f"{prefix.name}-*.json"))
+        if not paths:
+            parser.error(f"no results files {args.prefix}-*.json")
+        shown = f" --prefix {args.prefix}"
+    else:
+        paths = args.results or sorted(FOLDER.glob("*.json"))
+        shown = "".join(f" {p}" for p in args.results)
     docs = [read_results(p) for p in paths]
     seeds = sorted({d["protocol"]["first_seed"] for d in docs})
     episodes = sorted({c["summary"]["episodes"] for d in docs for c in d["cells"]})
@@ -35,7 +45,7 @@ def main() -> None:
             f"{'/'.join(map(str, seeds))}; success [Wilson 95 %] successes/episodes. The last column compares "
             "kite with N to kite zero-shot: higher/lower where the intervals do not overlap, same where they do. "
             "Each cell: `bash scripts/few_shot.sh TASK SOURCE TARGET EPISODES`; this table: "
-            f"`python scripts/few_shot_table.py{' ' + ' '.join(map(str, args.results)) if args.results else ''}`.\n\n"
+            f"`python scripts/few_shot_table.py{shown}`.\n\n"
             + report.few_shot_table(docs) + "\n")
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(text)
