@@ -17,6 +17,9 @@ the action, reward, termination/truncation, and in ``infos`` the contact set pad
 ``is_success`` and the task's numeric privileged state. (v1: the contact sets include a
 task's near-touches, see :mod:`kite_envs.env`; v0 datasets lack BottlePump's hold.) Seeds are ``seed_start ..``
 (demonstration range, see :mod:`kite_envs.seeds`); every episode's seed is stored.
+``--action-noise M`` records with noise injected into the executed wrist targets and
+the expert's own targets as the actions (DART, :class:`ActionNoise`; id
+``kite/<task>-<embodiment>-expert-noise<mm>mm-v1``), for behaviour cloning.
 
 Link names: ``link_names(dataset)`` (also ``dataset.storage.metadata["link_names"]``)
 is the tuple that ``contact_links`` indexes::
