@@ -24,7 +24,7 @@ def main() -> None:
     parser.add_argument("results", nargs="*", type=Path, help=f"default: {FOLDER}/*.json")
     parser.add_argument("--prefix", help="take the files PREFIX-*.json (one cell's runs, as few_shot.sh names them)")
     parser.add_argument("--out", type=Path, default=FOLDER / "table.md", help="Markdown table (default %(default)s)")
-    parser.add_argument("--plot", type=Path, default=Path("docs/images/few_shot.png"),
+    parser.add_argument("--plot", default="docs/images/few_shot.png",
                         help="PNG, a panel per cell (default %(default)s); '' for none")
     args = parser.parse_args()
     if args.prefix:
@@ -50,7 +50,7 @@ def main() -> None:
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(text)
     print(text)
-    if str(args.plot):
+    if args.plot:
         print(f"plot: {report.few_shot_plot(docs, args.plot)}")
 
 
