@@ -100,9 +100,11 @@ class ActionNoise:
     policy reaches by its own errors. A stationary Ornstein-Uhlenbeck process per wrist
     joint (time constant :data:`NOISE_TIME_CONSTANT` steps): ``sigma`` m on the three
     translations, ``sigma *`` :data:`NOISE_ROTATION_PER_M` rad on the three rotations; the
-    hand joints are left clean. Seeded by the episode seed."""
+    hand joints are left clean. Seeded by the episode seed; with ``clip`` (an embodiment's
+    :meth:`clip`) the noisy targets are kept within the joint limits."""
 
-    def __init__(self, sigma: float, seed: int) -> None:
+    def __init__(self, sigma: float, seed: int, clip: Any = None) -> None:
+        self.clip = clip
         self.scale = sigma * np.array([1.0, 1.0, 1.0] + [NOISE_ROTATION_PER_M] * 3)
         self.rng = np.random.default_rng([seed, 0xDA27])
         self.decay = float(np.exp(-1.0 / NOISE_TIME_CONSTANT))
@@ -112,6 +114,8 @@ class ActionNoise:
         self.state = self.decay * self.state + np.sqrt(1 - self.decay ** 2) * self.scale * self.rng.standard_normal(6)
         noisy = np.array(action, dtype=np.float64)
         noisy[:6] += self.state
+        if self.clip is not None:
+            noisy = self.clip(noisy)
         return noisy.astype(np.asarray(action).dtype)
 
 
@@ -144,14 +148,13 @@ def record_episode(env: gym.Env, expert: Any, seed: int, link_index: dict[str, i
 
     obs, info = env.reset(seed=seed)
     expert.reset()
-    noise = ActionNoise(action_noise, seed) if action_noise else None
+    noise = ActionNoise(action_noise, seed, env.unwrapped.embodiment.clip) if action_noise else None
     observations, infos = [obs], [_frame_info(info, link_index)]
     actions, rewards, terminations, truncations = [], [], [], []
     done = False
     while not done:
         action = expert.act(obs)
-        executed = env.unwrapped.embodiment.clip(noise(action)).astype(action.dtype) if noise else action
-        obs, reward, terminated, truncated, info = env.step(executed)
+        obs, reward, terminated, truncated, info = env.step(noise(action) if noise else action)
         observations.append(obs)
         infos.append(_frame_info(info, link_index))
         actions.append(action)

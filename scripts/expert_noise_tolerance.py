@@ -28,17 +28,15 @@ def success_under_noise(task: str, robot: str, sigma: float, episodes: int) -> i
     """Successful expert episodes of seeds 0..episodes-1 with ``sigma`` m of wrist-target noise."""
     env = gym.make(f"KITE/{task}-{robot}-v0")
     expert = kite_envs.make_expert(env)
-    clip = env.unwrapped.embodiment.clip
     wins = 0
     for seed in range(episodes):
         obs, info = env.reset(seed=seed)
         expert.reset()
-        noise = demos.ActionNoise(sigma, seed) if sigma else None
+        noise = demos.ActionNoise(sigma, seed, env.unwrapped.embodiment.clip) if sigma else None
         done = False
         while not done:
             action = expert.act(obs)
-            executed = clip(noise(action)).astype(action.dtype) if noise else action
-            obs, _, terminated, truncated, info = env.step(executed)
+            obs, _, terminated, truncated, info = env.step(noise(action) if noise else action)
             done = terminated or truncated
         wins += bool(info["is_success"])
     env.close()

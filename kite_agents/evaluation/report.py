@@ -172,21 +172,21 @@ def few_shot_runs(docs: list[dict[str, Any]]) -> dict[FewShotKey, dict[str, dict
         if cell["source"] == cell["target"]:
             in_domain.append((cell, _few_shot_n(doc)))
             continue
-        slot = runs.setdefault((cell["task"], cell["source"], cell["target"]), {}).setdefault(cell["agent"], {})
-        n = _few_shot_n(doc)
-        if n in slot:
-            raise ValueError(f"two {cell['agent']} runs with N = {n} on {cell['task']} {cell['source']} -> {cell['target']}")
-        slot[n] = cell["summary"]
+        _file_run(runs, (cell["task"], cell["source"], cell["target"]), cell, _few_shot_n(doc))
     for cell, n in in_domain:
         keys = [k for k in runs if (k[0], k[2]) == (cell["task"], cell["target"])]
         if not keys:
             raise ValueError(f"an in-domain {cell['agent']} run on {cell['task']} {cell['target']} without the kite runs of its cell")
         for key in keys:
-            slot = runs[key].setdefault(cell["agent"], {})
-            if n in slot:
-                raise ValueError(f"two {cell['agent']} runs with N = {n} on {cell['task']} {cell['target']}")
-            slot[n] = cell["summary"]
+            _file_run(runs, key, cell, n)
     return runs
+
+
+def _file_run(runs: dict, key: FewShotKey, cell: dict[str, Any], n: int) -> None:
+    slot = runs.setdefault(key, {}).setdefault(cell["agent"], {})
+    if n in slot:
+        raise ValueError(f"two {cell['agent']} runs with N = {n} on {key[0]} {key[1]} -> {key[2]}")
+    slot[n] = cell["summary"]
 
 
 def _overlap(a: dict[str, Any], b: dict[str, Any]) -> bool:
