@@ -16,3 +16,7 @@ recipe_steps() {
     *) echo 2000 ;;
   esac
 }
+# retarget and physics_retarget (train_baselines.sh's grid cells, train_matrix_policies.py's matrix
+# cells): the first RETARGET_DEMOS source demonstrations retargeted, RETARGET_STEPS gradient steps.
+RETARGET_DEMOS=40
+RETARGET_STEPS=1000

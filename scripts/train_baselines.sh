@@ -11,11 +11,11 @@
 # hold in 10 episodes, docs/baselines.md), so BottlePump keeps the defaults.
 set -euo pipefail
 OUT=${1:-}
-DEMOS=${DEMOS:-40}
-STEPS=${STEPS:-1000}
+source "$(dirname "$0")/bc_recipe.sh"  # recipe TASK, recipe_steps TASK, RETARGET_DEMOS, RETARGET_STEPS
+DEMOS=${DEMOS:-$RETARGET_DEMOS}
+STEPS=${STEPS:-$RETARGET_STEPS}
 out_args=()
 [[ -n "$OUT" ]] && out_args=(--out "$OUT")
-source "$(dirname "$0")/bc_recipe.sh"  # recipe TASK, recipe_steps TASK: the BC options and steps of a task
 kite-baselines train joint_bc --task CubePick --source Gripper --demos 400 "${out_args[@]}"
 kite-baselines train joint_bc --task KeyboardPress --source WujiHand --demos 400 --steps "$(recipe_steps KeyboardPress)" $(recipe KeyboardPress) "${out_args[@]}"
 kite-baselines train joint_bc --task BottlePump --source WujiHand --demos 400 "${out_args[@]}"

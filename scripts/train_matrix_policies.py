@@ -47,7 +47,12 @@ TASK_ORDER = ("KeyboardPress", "CubePick", "BottlePump")  # the tasks kite does 
 SCRIPTS = Path(__file__).resolve().parent
 
 
-RETARGET_DEMOS, RETARGET_STEPS = 40, 1000  # the grid's (scripts/train_baselines.sh)
+def retarget_settings() -> tuple[int, int]:
+    """(demonstrations, gradient steps) of the retargeting baselines, read from ``bc_recipe.sh``
+    (the grid's, as ``train_baselines.sh`` trains them)."""
+    script = f'source "{SCRIPTS / "bc_recipe.sh"}"; echo "$RETARGET_DEMOS $RETARGET_STEPS"'
+    demos, steps = subprocess.run(["bash", "-c", script], check=True, capture_output=True, text=True).stdout.split()
+    return int(demos), int(steps)
 
 
 def bc_recipe(task: str, steps: bool = True) -> list[str]:
@@ -64,8 +69,9 @@ def cell_job(agent: str, task: str, source: str, target: str, out: Path) -> tupl
     from kite_baselines import bc
 
     name = bc.target_checkpoint_name(agent, task, source, kite_envs.embodiments.load(target))
+    demos, steps = retarget_settings()
     cmd = ["kite-baselines", "train", agent, "--task", task, "--source", source, "--target", target,
-           "--demos", str(RETARGET_DEMOS), "--steps", str(RETARGET_STEPS), *bc_recipe(task, steps=False),
+           "--demos", str(demos), "--steps", str(steps), *bc_recipe(task, steps=False),
            "--out", str(out)]
     return bc.SHIPPED_DIR / name, out / name, cmd
 
@@ -155,7 +161,7 @@ def main() -> int:
         with log.open("a") as f:
             f.write(json.dumps({"agent": args.agent, "task": task, "source": source,
                                 "target": key[2] if per_cell else None,
-                                "demos": RETARGET_DEMOS if per_cell else args.demos, "rc": rc,
+                                "demos": retarget_settings()[0] if per_cell else args.demos, "rc": rc,
                                 "seconds": round(seconds, 1)}) + "\n")
         print(f"{' '.join(key)}: rc {rc}, {seconds:.0f} s", flush=True)
     return 0
