@@ -33,6 +33,7 @@ where ``kite-eval`` finds them), not in the package; 3-5 min each on one core:
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import subprocess
 import sys
@@ -47,9 +48,10 @@ TASK_ORDER = ("KeyboardPress", "CubePick", "BottlePump")  # the tasks kite does 
 SCRIPTS = Path(__file__).resolve().parent
 
 
+@functools.lru_cache(maxsize=None)
 def retarget_settings() -> tuple[int, int]:
-    """(demonstrations, gradient steps) of the retargeting baselines, read from ``bc_recipe.sh``
-    (the grid's, as ``train_baselines.sh`` trains them)."""
+    """(demonstrations, gradient steps) of the retargeting baselines, read once from
+    ``bc_recipe.sh`` (the grid's, as ``train_baselines.sh`` trains them)."""
     script = f'source "{SCRIPTS / "bc_recipe.sh"}"; echo "$RETARGET_DEMOS $RETARGET_STEPS"'
     demos, steps = subprocess.run(["bash", "-c", script], check=True, capture_output=True, text=True).stdout.split()
     return int(demos), int(steps)
