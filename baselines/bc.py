@@ -46,7 +46,13 @@ QPOS_NOISE = 0.1  # std of the noise on the standardised joint input during trai
 HORIZON = 8  # joint targets per predicted chunk
 SCORE_WEIGHT = 0.01  # weight of the proposal scores' cross-entropy
 QPOS_DROPOUT = 0.3  # share of training samples whose joint input is blanked (set to the mean)
-BC_VERSION = "6"  # 5: part centroids as inputs; 6: options for the layout direction and the part anchor
+# Targets of the best chunk executed before re-planning, per task: the best of 1, 2, 3, 4, 6, 8
+# on validation seeds 2,000,000-2,000,099 (neither training nor evaluation seeds; the smaller on a
+# tie), averaged over the task's cells measured there (docs/baselines.md, "Executing chunks").
+EXECUTE_STEPS = {"CubePick": 8, "KeyboardPress": 2, "BottlePump": 2}
+DEFAULT_EXECUTE_STEPS = 2  # a task not in EXECUTE_STEPS (best or tied best on two of the three)
+BC_VERSION = "7"  # 5: part centroids as inputs; 6: options for the layout direction and the part anchor;
+# 7: the runner executes part of each chunk before re-planning (EXECUTE_STEPS; the checkpoints are unchanged)
 
 
 @dataclass
@@ -156,8 +162,8 @@ class BCPolicy(nn.Module):
     are multimodal where the expert's choice flips (a cube's yaw near 45 degrees is
     grasped by either pair of faces), and a single mean-squared head averages two grasps
     into neither. (A Gaussian mixture trained by likelihood did not learn the yaw at
-    all: it widened its variance instead.) At run time the first target of the
-    best-scored proposal is the action, re-planned every step.
+    all: it widened its variance instead.) At run time :class:`BCRunner` executes the first
+    targets of the best-scored proposal, then re-plans.
 
     ``layout=True`` adds the cloud's :func:`layout_direction` to the head's input (what
     the wrist turns to on KeyboardPress), and ``anchor="part"`` takes the wrist's x, y
@@ -225,10 +231,15 @@ class BCPolicy(nn.Module):
         winner = error.argmin(dim=-1)
         return error.gather(1, winner[:, None]).mean() + SCORE_WEIGHT * nn.functional.cross_entropy(scores, winner)
 
-    def forward(self, points: torch.Tensor, features: torch.Tensor, qpos: torch.Tensor) -> torch.Tensor:
+    def chunk(self, points: torch.Tensor, features: torch.Tensor, qpos: torch.Tensor) -> torch.Tensor:
+        """The best-scored proposal's joint targets (B, H, n), in joint units."""
         scores, chunks_, centre = self.proposals(points, features, qpos)
-        best = chunks_[torch.arange(len(chunks_)), scores.argmax(dim=-1), 0]
+        best = chunks_[torch.arange(len(chunks_)), scores.argmax(dim=-1)]
         return _relative(best * self.a_std + self.a_mean, centre, 1.0)
+
+    def forward(self, points: torch.Tensor, features: torch.Tensor, qpos: torch.Tensor) -> torch.Tensor:
+        """The next joint target (B, n): the first of :meth:`chunk`."""
+        return self.chunk(points, features, qpos)[:, 0]
 
 
 @dataclass
@@ -330,23 +341,53 @@ def policy_for(meta: dict[str, Any]) -> BCPolicy:
 
 class BCRunner:
     """Runs a :class:`BCPolicy` on observations: a seeded subset of ``TRAIN_POINTS`` cloud
-    points per step (the episode seed fixes it), float32 in, float64 joint targets out."""
+    points per query (the episode seed fixes it), float32 in, float64 joint targets out.
 
-    def __init__(self, policy: BCPolicy) -> None:
-        self.policy = policy
+    Every ``execute_steps`` steps it queries the policy and then executes that many
+    targets of the best-scored chunk, one per step, before querying again (as ACT and
+    Diffusion Policy execute part of each predicted chunk). Re-planning every step
+    (``execute_steps=1``) lets the choice of proposal and the chunk's start flicker with
+    each new cloud and joint state: a fingertip hovers over a key, a gripper dithers over
+    the cube. The agents take the task's :data:`EXECUTE_STEPS` (:func:`execute_steps_for`).
+    """
+
+    def __init__(self, policy: BCPolicy, execute_steps: int = DEFAULT_EXECUTE_STEPS) -> None:
+        execute_steps = int(execute_steps)
+        if not 1 <= execute_steps <= policy.horizon:
+            raise ValueError(f"execute_steps must be 1..{policy.horizon} (the policy's chunk length), "
+                             f"got {execute_steps}")
+        self.policy, self.execute_steps = policy, execute_steps
         self._rng = np.random.default_rng(0)
+        self._plan: np.ndarray | None = None
+        self._next = 0
 
     def reset(self, seed: int) -> None:
         self._rng = np.random.default_rng(seed)
+        self._plan, self._next = None, 0
+
+    def __call__(self, observation: dict[str, np.ndarray], qpos: np.ndarray) -> np.ndarray:
+        if self._plan is None or self._next >= self.execute_steps:
+            self._plan, self._next = self._query(observation, qpos), 0
+        target = self._plan[self._next]
+        self._next += 1
+        return target
 
     @torch.no_grad()
-    def __call__(self, observation: dict[str, np.ndarray], qpos: np.ndarray) -> np.ndarray:
+    def _query(self, observation: dict[str, np.ndarray], qpos: np.ndarray) -> np.ndarray:
+        """The best-scored chunk (H, n) of joint targets for this observation."""
         points, features = observation["point_cloud"], observation["point_features"]
         pick = self._rng.choice(len(points), size=min(TRAIN_POINTS, len(points)), replace=False)
         p = torch.as_tensor(points[pick], dtype=torch.float32)[None]
         f = torch.as_tensor(features[pick], dtype=torch.float32)[None]
         q = torch.as_tensor(qpos, dtype=torch.float32)[None]
-        return self.policy(p, f, q)[0].double().numpy()
+        return self.policy.chunk(p, f, q)[0].double().numpy()
+
+
+def execute_steps_for(task: str, execute_steps: int | None = None) -> int:
+    """``execute_steps`` if given, else the task's :data:`EXECUTE_STEPS` (or the default)."""
+    if execute_steps is not None:
+        return int(execute_steps)
+    return EXECUTE_STEPS.get(task, DEFAULT_EXECUTE_STEPS)
 
 
 def target_checkpoint_name(baseline: str, task: str, source: str, target: Any) -> str:
@@ -360,12 +401,13 @@ def target_checkpoint_name(baseline: str, task: str, source: str, target: Any) -
 class TargetSpaceAgent:
     """A BC policy trained in the target's own joint space for one (task, source, target):
     the agent of ``retarget`` and ``physics_retarget``. Not privileged: it reads the cloud,
-    its part flags and the target's ``qpos``."""
+    its part flags and the target's ``qpos``. ``execute_steps``: see :class:`BCRunner`
+    (default: the task's, :func:`execute_steps_for`)."""
 
     name = "target-space-bc"
     privileged = False
 
-    def __init__(self, env: Any, *, source: str | None = None) -> None:
+    def __init__(self, env: Any, *, source: str | None = None, execute_steps: int | None = None) -> None:
         import kite_envs
         from kite_agents.models import canonical_source
 
@@ -378,7 +420,7 @@ class TargetSpaceAgent:
             f"kite-baselines train {self.name} --task {self.task} --source {self.source} --target {target.name}",
             self.name, self.task, self.source)
         self.version = f"{kite_envs.__version__}+bc{BC_VERSION}"  # the code; each checkpoint records its own
-        self._run = BCRunner(policy)
+        self._run = BCRunner(policy, execute_steps_for(self.task, execute_steps))
 
     def reset(self, seed: int) -> None:
         self._run.reset(seed)

@@ -73,12 +73,16 @@ def train(task: str, source: str, demos: int = 400, steps: int = 2000, seed: int
 
 class JointBCAgent:
     """Source-space BC through the naive joint map. Not privileged: it reads the cloud,
-    its part flags and ``qpos`` (the target's, mapped into the source's joints)."""
+    its part flags and ``qpos`` (the target's, mapped into the source's joints).
+    ``execute_steps``: targets of each predicted chunk executed before re-planning
+    (:class:`~kite_baselines.bc.BCRunner`; default the task's, ``--agent-opt execute_steps=1``
+    re-plans every step)."""
 
     name = "joint_bc"
     privileged = False
 
-    def __init__(self, env: Any, *, source: str | None = None, demos: int = DEFAULT_DEMOS) -> None:
+    def __init__(self, env: Any, *, source: str | None = None, demos: int = DEFAULT_DEMOS,
+                 execute_steps: int | None = None) -> None:
         base = env.unwrapped
         self.task = base.task.name
         self.source = canonical_source(self.task, source)
@@ -92,7 +96,7 @@ class JointBCAgent:
             raise ValueError(f"{name} reads {policy.num_features} part flags; "
                              f"this env gives {env.observation_space['point_features'].shape[-1]}")
         self.version = f"{kite_envs.__version__}+bc{bc.BC_VERSION}"  # the code; each checkpoint records its own
-        self._run = bc.BCRunner(policy)
+        self._run = bc.BCRunner(policy, bc.execute_steps_for(self.task, execute_steps))
 
     def reset(self, seed: int) -> None:
         self._run.reset(seed)

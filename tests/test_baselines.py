@@ -147,6 +147,36 @@ def test_bc_reads_the_flagged_part_and_the_layout_from_the_cloud():
         np.testing.assert_allclose(turned, expected, atol=1e-5)  # a half turn reads the same
 
 
+def test_bc_runner_executes_part_of_each_chunk_before_re_planning():
+    import torch
+    torch.manual_seed(0)
+    policy = bc.BCPolicy(num_features=2, num_joints=3, horizon=8).eval()
+    rng = np.random.default_rng(0)
+    observations = [{"point_cloud": rng.normal(size=(300, 3)).astype(np.float32) * 0.05,
+                     "point_features": np.ones((300, 2), np.float32)} for _ in range(7)]
+    qpos = [rng.normal(size=3) for _ in range(7)]
+    for execute in (1, 3):
+        runner = bc.BCRunner(policy, execute_steps=execute)
+        queries = []
+        original = runner._query
+        runner._query = lambda o, q: queries.append(len(queries)) or original(o, q)
+        runner.reset(5)
+        targets = [runner(o, q) for o, q in zip(observations, qpos)]
+        assert len(queries) == -(-7 // execute)  # one query per `execute` steps
+        runner.reset(5)
+        plan = runner._query(observations[0], qpos[0])  # what the first query planned, with the same draw
+        np.testing.assert_allclose(np.array(targets[:execute]), plan[:execute])
+    with pytest.raises(ValueError, match="execute_steps must be 1..8"):
+        bc.BCRunner(policy, execute_steps=0)
+
+
+def test_bc_agents_execute_their_tasks_share_of_a_chunk_unless_told():
+    env = gym.make("KITE/CubePick-Gripper-v0")
+    assert make_agent("joint_bc", env, source="Gripper")._run.execute_steps == bc.EXECUTE_STEPS["CubePick"]
+    assert make_agent("joint_bc", env, source="Gripper", execute_steps=1)._run.execute_steps == 1
+    assert bc.execute_steps_for("MyTask") == bc.DEFAULT_EXECUTE_STEPS
+
+
 def test_in_domain_joint_bc_beats_random_on_a_short_run():
     env = gym.make("KITE/CubePick-Gripper-v0")
     results = {}
