@@ -357,13 +357,12 @@ class BCRunner:
             raise ValueError(f"execute_steps must be 1..{policy.horizon} (the policy's chunk length), "
                              f"got {execute_steps}")
         self.policy, self.execute_steps = policy, execute_steps
-        self._rng = np.random.default_rng(0)
-        self._plan: np.ndarray | None = None
-        self._next = 0
+        self.reset(0)
 
     def reset(self, seed: int) -> None:
         self._rng = np.random.default_rng(seed)
-        self._plan, self._next = None, 0
+        self._plan: np.ndarray | None = None
+        self._next = 0
 
     def __call__(self, observation: dict[str, np.ndarray], qpos: np.ndarray) -> np.ndarray:
         if self._plan is None or self._next >= self.execute_steps:
