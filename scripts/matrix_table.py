@@ -6,7 +6,8 @@ several ``kite-eval`` results files (the grid's cells in its 100-episode file). 
 takes every cell of ``--agent`` from the files given, the first ``--episodes`` seeds of
 each (the matrix's 10 of a 100-episode grid cell: the same evaluation seeds), and prints
 a Markdown table (per source -> target, per task pooled, overall) with Wilson 95 %
-intervals, and how many of the matrix's cells it covers.
+intervals, the agent version each cell was measured with, and how many of the
+matrix's cells it covers.
 
     python scripts/matrix_table.py --agent kite --episodes 10 docs/bench/kite-grid-100.json \
         docs/bench/kite-matrix/*.json
@@ -35,8 +36,10 @@ def main() -> None:
     args = parser.parse_args()
     wanted = {(cell.task, cell.source, cell.target) for cell in matrix_cells()}
     found: dict[tuple[str, str, str], list[bool]] = {}
+    version: dict[tuple[str, str, str], str] = {}
     for path in args.results:
         doc = json.loads(path.read_text())
+        versions = {agent["name"]: agent["version"] for agent in doc["agents"]}
         for cell in doc["cells"]:
             key = (cell["task"], cell["source"], cell["target"])
             if cell["agent"] != args.agent or key not in wanted or key in found:
@@ -44,10 +47,11 @@ def main() -> None:
             episodes = sorted(cell["episodes"], key=lambda e: e["seed"])[:args.episodes]
             if len(episodes) == args.episodes:
                 found[key] = [bool(e["success"]) for e in episodes]
+                version[key] = versions[args.agent]
     print(f"{args.agent}: {len(found)} of {len(wanted)} matrix cells, first {args.episodes} evaluation seeds each\n")
-    print("| task | source → target | success |\n|---|---|---|")
+    print("| task | source → target | success | version |\n|---|---|---|---|")
     for key in sorted(found):
-        print(f"| {key[0]} | {key[1]} → {key[2]} | {rate(sum(found[key]), len(found[key]))} |")
+        print(f"| {key[0]} | {key[1]} → {key[2]} | {rate(sum(found[key]), len(found[key]))} | {version[key]} |")
     print("\n| pooled | cells | success |\n|---|---|---|")
     for task in sorted({k[0] for k in found}):
         outcomes = [o for k, v in found.items() if k[0] == task for o in v]
