@@ -11,6 +11,11 @@ matrix's cells it covers.
 
     python scripts/matrix_table.py --agent kite --episodes 10 docs/bench/kite-grid-100.json \
         docs/bench/kite-matrix/*.json
+    python scripts/matrix_table.py --agent retarget,physics_retarget,kite,oracle --episodes 10 \
+        docs/bench/grid-table-100.json docs/bench/retarget-matrix/*-10.json docs/bench/kite-matrix-10.json \
+        docs/bench/oracle-matrix-10.json --heatmap matrix.png
+
+``--heatmap`` draws the pooled cells of every agent named, one panel per agent and task.
 """
 
 from __future__ import annotations
@@ -28,27 +33,31 @@ def rate(successes: int, episodes: int) -> str:
     return f"{100 * successes / episodes:.0f} % [{100 * lo:.0f}-{100 * hi:.0f}] {successes}/{episodes}"
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("results", nargs="+", type=Path)
-    parser.add_argument("--agent", default="kite")
-    parser.add_argument("--episodes", type=int, default=10, help="first seeds taken from each cell")
-    args = parser.parse_args()
+def collect(paths: list[Path], agent: str, episodes: int
+            ) -> tuple[dict[tuple[str, str, str], list[bool]], dict[tuple[str, str, str], str]]:
+    """Per matrix cell of ``agent``: the outcomes of its first ``episodes`` seeds and the
+    agent version they were measured with (the first file holding the cell wins)."""
     wanted = {(cell.task, cell.source, cell.target) for cell in matrix_cells()}
     found: dict[tuple[str, str, str], list[bool]] = {}
     version: dict[tuple[str, str, str], str] = {}
-    for path in args.results:
+    for path in paths:
         doc = json.loads(path.read_text())
-        versions = {agent["name"]: agent["version"] for agent in doc["agents"]}
+        versions = {entry["name"]: entry["version"] for entry in doc["agents"]}
         for cell in doc["cells"]:
             key = (cell["task"], cell["source"], cell["target"])
-            if cell["agent"] != args.agent or key not in wanted or key in found:
+            if cell["agent"] != agent or key not in wanted or key in found:
                 continue
-            episodes = sorted(cell["episodes"], key=lambda e: e["seed"])[:args.episodes]
-            if len(episodes) == args.episodes:
-                found[key] = [bool(e["success"]) for e in episodes]
-                version[key] = versions[args.agent]
-    print(f"{args.agent}: {len(found)} of {len(wanted)} matrix cells, first {args.episodes} evaluation seeds each\n")
+            kept = sorted(cell["episodes"], key=lambda e: e["seed"])[:episodes]
+            if len(kept) == episodes:
+                found[key] = [bool(e["success"]) for e in kept]
+                version[key] = versions[agent]
+    return found, version
+
+
+def print_table(agent: str, found: dict[tuple[str, str, str], list[bool]], version: dict[tuple[str, str, str], str],
+                episodes: int) -> None:
+    wanted = {(cell.task, cell.source, cell.target) for cell in matrix_cells()}
+    print(f"{agent}: {len(found)} of {len(wanted)} matrix cells, first {episodes} evaluation seeds each\n")
     print("| task | source → target | success | version |\n|---|---|---|---|")
     for key in sorted(found):
         print(f"| {key[0]} | {key[1]} → {key[2]} | {rate(sum(found[key]), len(found[key]))} | {version[key]} |")
@@ -65,6 +74,33 @@ def main() -> None:
         outcomes = [o for k, v in found.items() if k[:2] == (task, source) for o in v]
         print(f"| {task} | {source} | {sum(k[:2] == (task, source) for k in found)} | "
               f"{rate(sum(outcomes), len(outcomes))} |")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("results", nargs="+", type=Path)
+    parser.add_argument("--agent", default="kite", help="agent name, or several separated by commas")
+    parser.add_argument("--episodes", type=int, default=10, help="first seeds taken from each cell")
+    parser.add_argument("--heatmap", metavar="PNG", help="also draw the pooled cells: one panel per agent and task")
+    args = parser.parse_args()
+    agents = [name.strip() for name in args.agent.split(",") if name.strip()]
+    cells = []
+    for number, agent in enumerate(agents):
+        found, version = collect(args.results, agent, args.episodes)
+        if number:
+            print()
+        print_table(agent, found, version, args.episodes)
+        if len(set(version.values())) > 1:
+            print(f"\nnote: {agent}'s cells were measured with {len(set(version.values()))} versions "
+                  f"({', '.join(sorted(set(version.values())))})")
+        cells += [{"agent": agent, "task": k[0], "source": k[1], "target": k[2],
+                   "summary": {"rate": sum(v) / len(v)}} for k, v in found.items()]
+    if args.heatmap:
+        from kite_agents.evaluation import report
+
+        doc = {"agents": [{"name": agent} for agent in agents], "cells": cells,
+               "protocol": {"episodes_per_cell": args.episodes}}
+        print(f"\nwrote {report.heatmap(doc, args.heatmap, blank='not measured yet, or not a cell')}")
 
 
 if __name__ == "__main__":

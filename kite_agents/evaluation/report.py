@@ -99,12 +99,13 @@ def _annotate(ax: Any, rates: Any) -> None:
                     fontsize=8)
 
 
-def heatmap(doc: dict[str, Any], path: str | Path) -> Path:
+def heatmap(doc: dict[str, Any], path: str | Path, blank: str = "not a cell") -> Path:
     """Write a PNG of success rates, each square labelled with its rate in percent.
 
     Up to :data:`MAX_STRIP_CELLS` cells: agents (rows) x cells (columns). More (the
     matrix): one panel per agent (rows) and task (columns), sources down and targets
-    across. Needs matplotlib (``pip install 'kite-suite[render]'``)."""
+    across; ``blank`` says in the title what an empty square means. Needs matplotlib
+    (``pip install 'kite-suite[render]'``)."""
     import numpy as np
 
     plt = _pyplot()
@@ -140,8 +141,8 @@ def heatmap(doc: dict[str, Any], path: str | Path) -> Path:
                 ax.set_xlabel("target", fontsize=7)
                 if j == 0:
                     ax.set_ylabel("source", fontsize=7)
-        fig.subplots_adjust(wspace=0.35, hspace=0.45)
-        fig.suptitle(f"success, % ({episodes} episodes per cell; blank: not a cell)", fontsize=10)
+        fig.subplots_adjust(wspace=0.35, hspace=0.45, top=1.0 - 0.7 / fig.get_figheight())
+        fig.suptitle(f"success, % ({episodes} episodes per cell; blank: {blank})", fontsize=10)
         fig.colorbar(image, ax=axes, fraction=0.02, pad=0.02)
     if len(keys) <= MAX_STRIP_CELLS:
         fig.tight_layout()
