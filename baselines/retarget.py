@@ -32,6 +32,7 @@ Train: ``kite-baselines train retarget --task CubePick --source Gripper --target
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -184,9 +185,11 @@ class Rollout:
     state: dict[str, np.ndarray]  # the task's numeric privileged state per step (info keys)
 
 
-def replay(env: gym.Env, seed: int, targets: np.ndarray, episode: int = 0) -> Rollout:
+def replay(env: gym.Env, seed: int, targets: np.ndarray, episode: int = 0,
+           observe: Callable[[dict[str, Any]], None] | None = None) -> Rollout:
     """Play ``targets`` open loop from ``env.reset(seed=seed)`` (holding the last one for
-    ``HOLD_STEPS``; the env may end the episode first, on success or at its time limit)."""
+    ``HOLD_STEPS``; the env may end the episode first, on success or at its time limit).
+    ``observe``, if given, is called with each step's ``info`` (diagnostics)."""
     obs, info = env.reset(seed=seed)
     observations = {k: [v] for k, v in obs.items()}
     state: dict[str, list[np.ndarray]] = {}
@@ -200,6 +203,8 @@ def replay(env: gym.Env, seed: int, targets: np.ndarray, episode: int = 0) -> Ro
         for k, v in task_state(info).items():
             state.setdefault(k, []).append(v)
         success = success or bool(info["is_success"])
+        if observe is not None:
+            observe(info)
         if terminated or truncated:
             break
     stacked = {k: np.stack(v) for k, v in observations.items()}

@@ -90,9 +90,9 @@ def main() -> None:
         if number:
             print()
         print_table(agent, found, version, args.episodes)
-        if len(set(version.values())) > 1:
-            print(f"\nnote: {agent}'s cells were measured with {len(set(version.values()))} versions "
-                  f"({', '.join(sorted(set(version.values())))})")
+        versions = sorted(set(version.values()))
+        if len(versions) > 1:
+            print(f"\nnote: {agent}'s cells were measured with {len(versions)} versions ({', '.join(versions)})")
         cells += [{"agent": agent, "task": k[0], "source": k[1], "target": k[2],
                    "summary": {"rate": sum(v) / len(v)}} for k, v in found.items()]
     if args.heatmap:

@@ -16,6 +16,7 @@ The retargeting is cached per (task, source, target) under ``$KITE_DATA_DIR/reta
 from __future__ import annotations
 
 import argparse
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -36,22 +37,19 @@ def main() -> None:
     env = gym.make(f"KITE/{args.task}-{args.target}-v0")
     successes = 0
     for episode in episodes:
-        env.reset(seed=episode.seed)
-        plan = np.vstack([episode.targets, np.repeat(episode.targets[-1:], retarget.HOLD_STEPS, axis=0)])
         touched: set[str] = set()
-        peak = -np.inf
-        for step, action in enumerate(plan, start=1):
-            _, _, terminated, truncated, info = env.step(action.astype(np.float32))
-            touched |= {str(name) for name in np.asarray(info.get("contact_links", [])).ravel()}
-            if args.peak:
-                peak = max(peak, float(np.max(info[args.peak])))
-            if terminated or truncated:
-                break
-        successes += bool(info["is_success"])
-        text = (f"seed {episode.seed}: {step} steps, success {bool(info['is_success'])}, "
-                f"failure {info.get('failure') or '-'}, touched {sorted(touched) or '-'}")
+        last: dict[str, Any] = {}
+
+        def observe(info: dict[str, Any]) -> None:
+            touched.update(str(name) for name in np.asarray(info.get("contact_links", [])).ravel())
+            last.update(failure=info.get("failure"))
+
+        rollout = retarget.replay(env, episode.seed, episode.targets, observe=observe)
+        successes += rollout.success
+        text = (f"seed {episode.seed}: {len(rollout.frames.actions)} steps, success {rollout.success}, "
+                f"failure {last['failure'] or '-'}, touched {sorted(touched) or '-'}")
         if args.peak:
-            text += f", peak {args.peak} {peak:.3f}"
+            text += f", peak {args.peak} {float(np.max(rollout.state[args.peak])):.3f}"
         print(text)
     env.close()
     print(f"{successes}/{len(episodes)} succeeded open loop")
