@@ -16,6 +16,12 @@ matrix's cells it covers.
         docs/bench/oracle-matrix-10.json --heatmap matrix.png
 
 ``--heatmap`` draws the pooled cells of every agent named, one panel per agent and task.
+``--summary`` prints instead one row per agent, each task's cells pooled (the paper-shaped
+table of the matrix):
+
+    python scripts/matrix_table.py --summary --agent kite,oracle,physics_retarget,retarget,joint_bc,expert,random \
+        docs/bench/kite-matrix-10.json docs/bench/oracle-matrix-10.json docs/bench/retarget-matrix-10.json \
+        docs/bench/joint-bc-matrix-10.json docs/bench/floors-ceiling-matrix-10.json
 """
 
 from __future__ import annotations
@@ -76,14 +82,36 @@ def print_table(agent: str, found: dict[tuple[str, str, str], list[bool]], versi
               f"{rate(sum(outcomes), len(outcomes))} |")
 
 
+def print_summary(rows: list[tuple[str, dict[tuple[str, str, str], list[bool]]]], episodes: int) -> None:
+    """One row per agent: each task's cells pooled (successes and episodes summed), then all."""
+    wanted = {(cell.task, cell.source, cell.target) for cell in matrix_cells()}
+    tasks = sorted({k[0] for k in wanted})
+    print(f"Matrix cells pooled per task, first {episodes} evaluation seeds of each cell; "
+          "success [Wilson 95 %] successes/episodes (cells measured of the task's)\n")
+    print("| agent | " + " | ".join(tasks) + " | all |\n|---|" + "---|" * (len(tasks) + 1))
+    for agent, found in rows:
+        entries = []
+        for task in [*tasks, None]:
+            keys = [k for k in found if task is None or k[0] == task]
+            total = len(wanted) if task is None else sum(k[0] == task for k in wanted)
+            outcomes = [o for k in keys for o in found[k]]
+            measured = rate(sum(outcomes), len(outcomes)) if outcomes else "-"
+            entries.append(measured if len(keys) == total else f"{measured} ({len(keys)} of {total})")
+        print(f"| {agent} | " + " | ".join(entries) + " |")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("results", nargs="+", type=Path)
     parser.add_argument("--agent", default="kite", help="agent name, or several separated by commas")
     parser.add_argument("--episodes", type=int, default=10, help="first seeds taken from each cell")
     parser.add_argument("--heatmap", metavar="PNG", help="also draw the pooled cells: one panel per agent and task")
+    parser.add_argument("--summary", action="store_true", help="one row per agent, each task's cells pooled")
     args = parser.parse_args()
     agents = [name.strip() for name in args.agent.split(",") if name.strip()]
+    if args.summary:
+        print_summary([(agent, collect(args.results, agent, args.episodes)[0]) for agent in agents], args.episodes)
+        return
     cells = []
     for number, agent in enumerate(agents):
         found, version = collect(args.results, agent, args.episodes)
