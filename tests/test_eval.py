@@ -320,7 +320,9 @@ def _cli(*args: str) -> list[str]:
 
 
 def _slow_run_args(out: Path) -> list[str]:
-    return ["--agent", FAULTY, "--agent-opt", "step_delay_s=0.002", "--task", "keyboardpress", "--source", "wuji",
+    # slow enough to be interrupted mid-run: at 0.002 s a step, on a loaded 2-core machine,
+    # the run once exited 0 before the test's Ctrl-C reached it
+    return ["--agent", FAULTY, "--agent-opt", "step_delay_s=0.006", "--task", "keyboardpress", "--source", "wuji",
             "--target", "ALLEGRO", "--episodes", "6", "--workers", "1", "--quiet", "--out", str(out),
             "--env-opt", "num_points=64", "--env-opt", "camera_resolution=16", "--env-opt", "reward_type=dense"]
 
