@@ -320,9 +320,7 @@ def _cli(*args: str) -> list[str]:
 
 
 def _slow_run_args(out: Path) -> list[str]:
-    # slow enough to be interrupted mid-run: at 0.002 s a step, on a loaded 2-core machine,
-    # the run once exited 0 before the test's Ctrl-C reached it
-    return ["--agent", FAULTY, "--agent-opt", "step_delay_s=0.006", "--task", "keyboardpress", "--source", "wuji",
+    return ["--agent", FAULTY, "--agent-opt", "step_delay_s=0.002", "--task", "keyboardpress", "--source", "wuji",
             "--target", "ALLEGRO", "--episodes", "6", "--workers", "1", "--quiet", "--out", str(out),
             "--env-opt", "num_points=64", "--env-opt", "camera_resolution=16", "--env-opt", "reward_type=dense"]
 
@@ -361,7 +359,10 @@ def test_resume_after_a_killed_run_reproduces_the_uninterrupted_file(tmp_path):
 
 def test_ctrl_c_leaves_a_valid_journal_and_says_how_to_resume(tmp_path):
     out = tmp_path / "int.json"
-    proc = subprocess.Popen(_cli(*_slow_run_args(out)), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # A shell without job control starts background jobs with SIGINT ignored, and a child
+    # inherits that (Python then installs no KeyboardInterrupt): give it the default, as a terminal would.
+    proc = subprocess.Popen(_cli(*_slow_run_args(out)), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     _wait_for_lines(R.journal_path(out), 2, proc)
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=60)
