@@ -44,32 +44,32 @@ def main() -> None:
     successes = 0
     for episode in episodes:
         touched: set[str] = set()
-        last: dict[str, Any] = {}
-
-        counted = [0]
+        seen: dict[str, Any] = {"steps": 0, "count": 0, "failure": None, "value": None}
 
         def observe(info: dict[str, Any]) -> None:
+            if seen["steps"] == 0:  # the keys asked for, checked on the first step
+                for key in (args.count, args.last):
+                    if key and key not in info:
+                        parser.error(f"--count/--last {key!r}: not an info key of {env.spec.id} "
+                                     f"(it has {', '.join(sorted(info))})")
             touched.update(str(name) for name in np.asarray(info.get("contact_links", [])).ravel())
-            for key in (args.count, args.last):
-                if key and key not in info:
-                    parser.error(f"--count/--last {key!r}: not an info key of {env.spec.id} "
-                                 f"(it has {', '.join(sorted(info))})")
-            counted[0] += bool(args.count and info[args.count])
-            last.update(failure=info.get("failure"), value=info.get(args.last) if args.last else None)
+            seen["steps"] += 1
+            seen["count"] += bool(args.count and info[args.count])
+            seen.update(failure=info.get("failure"), value=info.get(args.last) if args.last else None)
 
         rollout = retarget.replay(env, episode.seed, episode.targets, observe=observe)
         successes += rollout.success
         text = (f"seed {episode.seed}: {len(rollout.frames.actions)} steps, success {rollout.success}, "
-                f"failure {last['failure'] or '-'}, touched {sorted(touched) or '-'}")
+                f"failure {seen['failure'] or '-'}, touched {sorted(touched) or '-'}")
         if args.peak:
             if args.peak not in rollout.state:
                 parser.error(f"--peak {args.peak!r}: not a numeric task-state key of {env.spec.id} "
                              f"(it has {', '.join(sorted(rollout.state))})")
             text += f", peak {args.peak} {float(np.max(rollout.state[args.peak])):.3f}"
         if args.count:
-            text += f", {args.count} on {counted[0]} steps"
+            text += f", {args.count} on {seen['count']} steps"
         if args.last:
-            text += f", last {args.last} {last['value']}"
+            text += f", last {args.last} {seen['value']}"
         print(text)
     env.close()
     print(f"{successes}/{len(episodes)} succeeded open loop")
