@@ -4,8 +4,9 @@
     kite-demos --task KeyboardPress --embodiment WujiHand --episodes 20 --data-path ./datasets
     kite-demos --task CubePick --embodiment panda.urdf --root-link panda_hand --episodes 10
 
-The dataset id is ``kite/<task>-<embodiment>-expert-v1`` in lower case, e.g.
-``kite/cubepick-gripper-expert-v1``; an existing one is only replaced with
+The dataset id is ``kite/<task>-<embodiment>-expert-v<version>`` in lower case, e.g.
+``kite/cubepick-gripper-expert-v1``, the version being the expert's on the task
+(:data:`DATASET_VERSIONS`: BottlePump's are v2); an existing one is only replaced with
 ``--overwrite``. ``--embodiment`` is a built-in name or alias, or a URDF/MJCF file
 (imported like :func:`kite_envs.register_embodiment`, with ``--root-link``,
 ``--package-dir``, ``--mount-rpy``, ``--inertia-from-geometry``).
@@ -82,11 +83,19 @@ def episode_seeds(dataset: Any, episodes: int | None = None) -> list[int]:
     return [int(m["seed"]) for m in dataset.storage.get_episode_metadata(range(count))]
 
 
+#: Dataset version per task, bumped when the expert's behaviour on it changes, so that
+#: training never reads demonstrations of an older expert (v1: contact sets with
+#: BottlePump's near-touches; BottlePump v2: the hold keeps one heading within its clear
+#: turns instead of turning with the nozzle).
+DATASET_VERSIONS = {"BottlePump": 2}
+
+
 def dataset_id(task: str, embodiment: str, action_noise: float = 0.0) -> str:
-    """``kite/<task>-<embodiment>-expert-v1`` in lower case (Minari's id form); with
-    ``action_noise`` (m) ``kite/<task>-<embodiment>-expert-noise<mm>mm-v1``."""
+    """``kite/<task>-<embodiment>-expert-v<version>`` in lower case (Minari's id form;
+    version :data:`DATASET_VERSIONS`, default 1); with ``action_noise`` (m)
+    ``kite/<task>-<embodiment>-expert-noise<mm>mm-v<version>``."""
     noise = f"-noise{1000 * action_noise:g}mm" if action_noise else ""
-    return f"kite/{task.lower()}-{embodiment.lower()}-expert{noise}-v1"
+    return f"kite/{task.lower()}-{embodiment.lower()}-expert{noise}-v{DATASET_VERSIONS.get(task, 1)}"
 
 
 NOISE_TIME_CONSTANT = 5.0  # control steps: the injected noise drifts, as a cloned policy's error does
@@ -277,7 +286,7 @@ def main(argv: list[str] | None = None) -> int:
                         help="noise (m) injected into the executed wrist targets, the expert's targets kept as the "
                              "labels (DART; rotations get 5 rad per m); default 0")
     parser.add_argument("--data-path", help="folder for the dataset (default: Minari's)")
-    parser.add_argument("--dataset-id", help="default: kite/<task>-<embodiment>-expert-v1 in lower case, "
+    parser.add_argument("--dataset-id", help="default: kite/<task>-<embodiment>-expert-v<version> in lower case, "
                                              "e.g. kite/cubepick-gripper-expert-v1")
     parser.add_argument("--overwrite", action="store_true", help="replace an existing dataset of that id")
     robot = parser.add_argument_group("robot files (when --embodiment is a path)")

@@ -109,7 +109,7 @@ def test_cli_records_an_imported_robot_file_with_its_options(tmp_path, monkeypat
 def test_noise_injected_demos_store_the_experts_targets_not_the_executed_ones(tmp_path, monkeypatch):
     """DART-style recording: the hand is pushed off the plan, the labels stay the expert's."""
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path))
-    assert demos.dataset_id("BottlePump", "WujiHand", 0.002) == "kite/bottlepump-wujihand-expert-noise2mm-v1"
+    assert demos.dataset_id("BottlePump", "WujiHand", 0.002) == "kite/bottlepump-wujihand-expert-noise2mm-v2"
     clean = demos.record("KeyboardPress", "Gripper", 1, num_points=32, progress=False)
     noisy = demos.record("KeyboardPress", "Gripper", 1, num_points=32, progress=False, action_noise=0.004)
     assert noisy.spec.dataset_id == "kite/keyboardpress-gripper-expert-noise4mm-v1"

@@ -633,6 +633,28 @@ def test_the_grid_run_a_task_at_a_time_merges_back_into_the_grid():
         R.merge_results([parts[0], changed, parts[2]])
 
 
+def test_cells_re_run_after_a_change_replace_their_earlier_results_on_request():
+    """``kite-eval --merge old.json again.json --replace``: the re-run cells take the old
+    ones' places (the grid stays the grid, in its order), the other cells are untouched;
+    without ``--replace`` the clash is an error that names the option."""
+    grid = R.read_results(Path(__file__).parent.parent / "docs" / "bench" / "kite-grid-100.json")
+    again = copy.deepcopy(grid)
+    again["protocol"]["kind"] = "custom"
+    again["cells"] = [c for c in again["cells"] if c["task"] == "BottlePump" and c["agent"] == "kite"]
+    for cell in again["cells"]:
+        cell["episodes"][0]["success"] = not cell["episodes"][0]["success"]
+        cell["summary"] = R.summarize(cell["episodes"])
+    with pytest.raises(R.ResultsError, match="--replace"):
+        R.merge_results([grid, again])
+    merged = R.merge_results([grid, again], replace=True)
+    assert merged["protocol"]["kind"] == "grid" and len(merged["cells"]) == len(grid["cells"])
+    keys = [(c["agent"], c["task"], c["target"]) for c in merged["cells"]]
+    assert keys == [(c["agent"], c["task"], c["target"]) for c in grid["cells"]]
+    for cell, before in zip(merged["cells"], grid["cells"]):
+        replaced = cell["agent"] == "kite" and cell["task"] == "BottlePump"
+        assert (cell["episodes"][0]["success"] != before["episodes"][0]["success"]) == replaced
+
+
 def test_an_arm_and_hand_file_is_evaluated_with_its_import_options_in_the_workers(capsys, tmp_path):
     from kite_envs.embodiments.examples import arm_with_hand_urdf
 

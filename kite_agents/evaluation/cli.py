@@ -8,6 +8,7 @@
     kite-eval ... --resume            # continue an interrupted run (same command, same --out)
     kite-eval --merge a.json b.json --out ab.json --table ab.md   # agents run separately, one table
     kite-eval --merge cubepick.json keyboard.json bottle.json --out grid.json   # the grid a task at a time
+    kite-eval --merge grid.json bottle-again.json --replace --out grid2.json  # cells re-run after a change
 
 Names of tasks, embodiments and agents are case-insensitive; embodiments take their
 short aliases (wuji, allegro, shadow). The Markdown table goes to stdout, messages and
@@ -86,6 +87,9 @@ def build_parser() -> argparse.ArgumentParser:
     out.add_argument("--merge", nargs="+", metavar="RESULTS",
                      help="instead of running: merge results files (other agents, or the same agents on other cells; "
                      "same seeds) into --out; cells that make up the grid or matrix become that protocol")
+    out.add_argument("--replace", action="store_true",
+                     help="with --merge: a later file's (agent, cell) replaces the same one of an earlier file "
+                     "(cells re-run after a change) instead of being an error")
     out.add_argument("--table-layout", choices=["cells", "agents"], default="cells",
                      help="a row per cell (default) or a row per agent (the paper's table)")
     out.add_argument("--heatmap", metavar="PNG", help="heatmap of success, agents x cells (needs [render])")
@@ -203,6 +207,8 @@ def main(argv: list[str] | None = None) -> int:
         parser.error("--address is for --backend ray")
     if args.video is not None and args.video_episodes < 1:
         parser.error("--video-episodes must be >= 1")
+    if args.replace and not args.merge:
+        parser.error("--replace goes with --merge")
     out = Path(args.out or f"kite-eval-results/{_dt.datetime.now(_dt.timezone.utc):%Y%m%d-%H%M%S}.json")
     command = shlex.join(["kite-eval", *argv])
     try:
@@ -211,7 +217,7 @@ def main(argv: list[str] | None = None) -> int:
 
             if out.exists() and not args.overwrite:
                 raise FileExistsError(f"{out} exists; pass --overwrite to replace it")
-            doc = merge_results([read_results(p) for p in args.merge])
+            doc = merge_results([read_results(p) for p in args.merge], replace=args.replace)
             write_results(doc, out)
         else:
             spec = _spec(args)

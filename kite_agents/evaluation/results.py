@@ -183,14 +183,16 @@ def read_results(path: str | Path) -> dict[str, Any]:
     return doc
 
 
-def merge_results(docs: list[dict[str, Any]]) -> dict[str, Any]:
+def merge_results(docs: list[dict[str, Any]], replace: bool = False) -> dict[str, Any]:
     """One results document of several runs under one protocol: different agents (e.g.
     evaluated one at a time), the same agents on different cells (e.g. the grid run a task
     at a time, on several machines), or both. The merged file records each run's command.
+    With ``replace``, a later document's (agent, cell) replaces the same one of an earlier
+    document (cells re-run after a change), in the earlier one's place.
 
     Runs must agree on the suite version, the episodes and seeds per cell and the env
     options; an agent in several runs must be the same agent (name, version, options,
-    privilege), and no (agent, cell) may appear twice. The merged protocol is ``grid`` or
+    privilege), and no (agent, cell) may appear twice (unless ``replace``). The merged protocol is ``grid`` or
     ``matrix`` when every agent covers exactly that protocol's cells, else ``custom``.
 
     Raises:
@@ -222,14 +224,22 @@ def merge_results(docs: list[dict[str, Any]]) -> dict[str, Any]:
                                    f"{', '.join(differs)}: not the same agent")
             if agent["checkpoint"] != known["checkpoint"]:
                 known["checkpoint"] = None  # one file no longer serves every cell: see each cell's
-    cells, seen = [], set()
+    cells, seen = [], {}
     for i, doc in enumerate(docs, start=1):
         for cell in doc["cells"]:
             key = (cell["agent"], cell["task"], cell["source"], cell["target"])
-            if key in seen:
+            if key in seen and seen[key][0] == i:
                 raise ResultsError(f"results {i}: {cell['agent']} on {cell['task']} {cell['source']} -> "
-                                   f"{cell['target']} is already in an earlier results file")
-            seen.add(key)
+                                   f"{cell['target']} appears twice")
+            if key in seen and not replace:
+                raise ResultsError(f"results {i}: {cell['agent']} on {cell['task']} {cell['source']} -> "
+                                   f"{cell['target']} is already in an earlier results file (--replace: the later "
+                                   "one replaces it)")
+            if key in seen:
+                cells[seen[key][1]] = cell
+                seen[key] = (i, seen[key][1])
+                continue
+            seen[key] = (i, len(cells))
             cells.append(cell)
     covered = {name: {(c["task"], c["source"], c["target"]) for c in cells if c["agent"] == name} for name in agents}
     kind = "custom"

@@ -10,7 +10,9 @@ Tasks describe *what* to touch with contact goals, done one after the other
 - :class:`~kite_envs.tasks.base.GraspGoal` -> :mod:`~kite_envs.experts.grasp` (a pinch
   between two distal links, else a tripod of three, verified in a sandbox, then lift);
 - :class:`~kite_envs.tasks.base.HoldAndPress` -> :mod:`~kite_envs.experts.hold_press`
-  (two distal links hold a cylinder while a third presses and releases, verified).
+  (two distal links hold a cylinder while a third presses and releases, verified; the
+  hold keeps one heading in the world within the turns about the cylinder that the
+  sandbox found clear, instead of turning with the object's heading).
 
 Verified solutions are cached per robot, task and shape, in the process and on disk
 (:mod:`~kite_envs.experts.plans`). Waypoints are held for as many steps as the env's rate
@@ -26,10 +28,10 @@ import numpy as np
 
 from kite_envs.embodiments.base import Embodiment
 from kite_envs.experts.grasp import PinchGrasp, grasp_candidates, grasp_plan, sandbox_grasp_plan
-from kite_envs.experts.hold_press import (HoldPress, canonical_shape, hold_press_plan, hold_press_search,
-                                          sandbox_hold_press_plan)
-from kite_envs.experts.plans import (PLANNING_SEED, PlanningError, PlanningWarning, Waypoint, clear_plan_caches,
-                                     target_at, timed, verified)
+from kite_envs.experts.hold_press import (TURN_SEEDS, ClearTurns, HoldPress, canonical_shape, clear_turns,
+                                          hold_press_plan, hold_press_search, sandbox_hold_press_plan)
+from kite_envs.experts.plans import (PLANNING_SEED, SANDBOX_SEEDS, PlanningError, PlanningWarning, Waypoint,
+                                     clear_plan_caches, measured, target_at, timed, verified)
 from kite_envs.experts.postures import hand_postures, press_posture
 from kite_envs.experts.press import press_plan
 from kite_envs.tasks.base import GraspGoal, HoldAndPress, PressGoal
@@ -87,7 +89,11 @@ class ScriptedExpert:
                 hold = verified(env, "hold_press", shape.key(), HoldPress,
                                 lambda: hold_press_search(self.embodiment, shape), sandbox_hold_press_plan,
                                 use_disk=self.plan_cache, strict=self.strict)
-                waypoints += hold_press_plan(self.embodiment, goal, hold)
+                # the turns about the bottle this hold tolerates, so it keeps one heading where it may
+                turns = measured(env, "hold_turns", shape.key() + tuple(np.round(hold.squeeze, 9)), ClearTurns,
+                                 lambda sandbox: clear_turns(sandbox, hold, SANDBOX_SEEDS[:TURN_SEEDS]),
+                                 use_disk=self.plan_cache)
+                waypoints += hold_press_plan(self.embodiment, goal, hold, turns)
             else:
                 raise TypeError(f"no expert skill for goal {type(goal).__name__}")
         self._plan = timed(waypoints, env.target, env.max_delta)

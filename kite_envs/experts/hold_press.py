@@ -21,6 +21,13 @@ the object, so the hand can come straight down; presser 2.5 cm up), touch (press
 above the press point) and squeeze (holders 4 mm inside, so the servos grip) - ranked by the
 worst of the three, and verified in the sandbox (:func:`kite_envs.experts.plans.verified`);
 only if none of them succeeds there is a wider round refined (:func:`hold_press_search`).
+
+Per episode the solution is moved to the object and turned about the held axis. Not with
+the object's heading, wherever the hold allows: the sandbox sweeps the verified hold's turn
+relative to the heading (:func:`clear_turns`), and each episode keeps the canonical
+orientation when that turn is clear, else the nearest clear one (:func:`steady_turn`), so
+the demonstrations show one hold where they can instead of a hand circling the object
+with a heading the cloud shows in a few points of its nozzle.
 """
 
 from __future__ import annotations
@@ -304,12 +311,82 @@ def hold_press_search(embodiment: Embodiment, shape: Shape) -> Iterator[HoldPres
             yield candidate
 
 
-def hold_press_plan(embodiment: Embodiment, goal: HoldAndPress, candidate: HoldPress) -> list[Waypoint]:
+TURN_STEP = np.radians(5.0)  # resolution of the sweep of a hold's turn about the held axis
+TURN_MARGIN = np.radians(15.0)  # a clear sector is used this far inside its ends
+TURN_SEEDS = 3  # sandbox episodes per swept turn
+
+
+@dataclass(frozen=True)
+class ClearTurns:
+    """Turns of a verified hold about the held axis, relative to the object's heading
+    (rad, counter-clockwise seen from above), that succeed in the planning sandbox: rows of
+    (from, to) sectors, already :data:`TURN_MARGIN` inside the measured ends (``to`` may
+    exceed pi where a sector wraps round)."""
+
+    sectors: np.ndarray
+
+
+def _wrap(angle: float) -> float:
+    return float((angle + np.pi) % (2 * np.pi) - np.pi)
+
+
+def clear_sectors(turns: np.ndarray, clear: np.ndarray, margin: float = TURN_MARGIN) -> np.ndarray:
+    """The clear sectors of a circular sweep: ``turns`` (n,) evenly spaced over the circle
+    (rad, ascending), ``clear`` (n,) whether each succeeded; each run of clear turns becomes
+    (first + margin, last - margin), runs narrower than twice the margin are dropped. All
+    clear: one sector (-pi, pi)."""
+    clear = np.asarray(clear, dtype=bool)
+    n = len(turns)
+    if clear.all():
+        return np.array([[-np.pi, np.pi]])
+    step = 2 * np.pi / n
+    start = int(np.argmin(clear))  # a blocked turn: every run starts after one
+    sectors, run = [], []
+    for k in range(1, n + 1):
+        i = (start + k) % n
+        if clear[i]:
+            run.append(turns[start] + k * step)  # unwrapped, so a run may cross pi
+            continue
+        if run and run[-1] - run[0] >= 2 * margin - 1e-9:
+            lo = _wrap(run[0] + margin)
+            sectors.append((lo, lo + (run[-1] - run[0]) - 2 * margin))
+        run = []
+    return np.array(sectors, dtype=np.float64).reshape(-1, 2)
+
+
+def steady_turn(heading: float, sectors: np.ndarray | None) -> float:
+    """The hold's turn about the held axis (world yaw, rad) for an object heading
+    ``heading``: the canonical solution's own orientation (world yaw 0) where that lies
+    within a clear sector relative to the heading, else the nearest end of one; the
+    heading itself without sectors (or with none clear). A hand that keeps its heading
+    over episodes shows a learner one hold, not one per heading of a nozzle it sees in a
+    few points."""
+    if sectors is None or len(sectors) == 0:
+        return heading
+    wanted = _wrap(-heading)  # the relative turn that keeps the canonical orientation
+    best = None
+    for lo, hi in sectors:
+        for r in (wanted - 2 * np.pi, wanted, wanted + 2 * np.pi):
+            turn_ = min(max(r, lo), hi)
+            cost = abs(_wrap(turn_ - wanted))
+            if best is None or cost < best[0] - 1e-12:
+                best = (cost, turn_)
+    return heading + best[1]
+
+
+def hold_press_plan(embodiment: Embodiment, goal: HoldAndPress, candidate: HoldPress,
+                    turns: ClearTurns | None = None, relative_turn: float | None = None) -> list[Waypoint]:
     """Turn into the hold's orientation high up, come down onto the pre pose, hold, press
     step by step (aiming beyond the pressed pose, so the servos push the part home), let the
-    part back up, keep holding."""
+    part back up, keep holding. The hold turns about the held axis by :func:`steady_turn`
+    within ``turns`` (without: with the object's heading), or by ``relative_turn`` (rad)
+    from the heading when given (the sweep of :func:`clear_turns`)."""
     centre = goal.hold.centre[:2]
-    pre, touch, squeeze, pressed = (turn(q, goal.yaw, centre) for q in
+    if relative_turn is not None:
+        yaw = goal.yaw + relative_turn
+    else:
+        yaw = steady_turn(goal.yaw, None if turns is None else turns.sectors)
+    pre, touch, squeeze, pressed = (turn(q, yaw, centre) for q in
                                     (candidate.pre, candidate.touch, candidate.squeeze, candidate.pressed))
     hi = embodiment.joint_limits[2, 1]
     high, above = pre.copy(), pre.copy()
@@ -328,6 +405,22 @@ def hold_press_plan(embodiment: Embodiment, goal: HoldAndPress, candidate: HoldP
 
 
 def sandbox_hold_press_plan(sandbox: Any, candidate: HoldPress) -> list[Waypoint]:
-    """The plan of ``candidate`` for the sandbox episode's own object."""
+    """The plan of ``candidate`` for the sandbox episode's own object (turned with its heading)."""
     goal = sandbox.task.expert_goals(sandbox.model, sandbox.data)[0]
     return hold_press_plan(sandbox.embodiment, goal, candidate)
+
+
+def clear_turns(sandbox: Any, candidate: HoldPress, seeds: tuple[int, ...]) -> ClearTurns:
+    """Sweep the verified hold's turn relative to the object's heading over the circle
+    (:data:`TURN_STEP`), each turn on the sandbox episodes ``seeds``, and keep the sectors
+    where all succeed (:func:`clear_sectors`). What limits them is the object's parts in
+    the hand's way (a nozzle under a finger) and the wrist's reach round the object."""
+    from kite_envs.experts.plans import succeeds
+
+    turns = np.arange(-np.pi, np.pi - 1e-9, TURN_STEP)
+    clear = np.zeros(len(turns), dtype=bool)
+    for i, relative in enumerate(turns):
+        clear[i] = all(succeeds(sandbox, seed, lambda: hold_press_plan(
+            sandbox.embodiment, sandbox.task.expert_goals(sandbox.model, sandbox.data)[0], candidate,
+            relative_turn=float(relative))) for seed in seeds)
+    return ClearTurns(clear_sectors(turns, clear))

@@ -11,7 +11,8 @@ the same robot skips the search and gets the very same plan. The disk cache live
 to plan afresh. The package ships the plans of the built-in robots (:data:`SHIPPED_DIR`),
 looked up after the user's cache. When no candidate succeeds in all, the one that succeeded most often (the
 best by IK residual among equals) is used and a warning names robot and task (or, with
-``strict``, :class:`PlanningError` is raised).
+``strict``, :class:`PlanningError` is raised). What a skill measures about its verified
+plan in the sandbox (the hold's clear turns, :func:`measured`) is cached the same way.
 """
 
 from __future__ import annotations
@@ -36,6 +37,8 @@ PLANNING_SEED = 2**31 - 1  # sandbox episodes only; evaluation seeds never reach
 SANDBOX_SEEDS = tuple(PLANNING_SEED - k for k in range(5))
 #: Bump when a skill's search changes, so cached plans of older searches are not reused.
 PLANNER_VERSION = 3
+#: Skills whose search changed since :data:`PLANNER_VERSION` (their cached plans carry this version).
+SKILL_VERSIONS = {"hold_turns": 1}
 #: Verified plans of the built-in robots, shipped with the package (``scripts/ship_expert_plans.py``
 #: writes them); a robot whose model changed has another fingerprint and is planned afresh.
 SHIPPED_DIR = Path(__file__).with_name("expert-plans")
@@ -188,6 +191,46 @@ def _unverified(embodiment: Embodiment, task: str, skill: str, candidates: int, 
     warnings.warn(message, PlanningWarning, stacklevel=4)
 
 
+def _cache_name(env: Any, skill: str, shape: tuple[float, ...]) -> str:
+    embodiment: Embodiment = env.embodiment
+    shape_hash = hashlib.sha256(json.dumps([round(float(v), 9) for v in shape]).encode()).hexdigest()[:12]
+    version = SKILL_VERSIONS.get(skill, PLANNER_VERSION)
+    return (f"{embodiment.name}-{robot_fingerprint(embodiment)}-{env.task.name}-{scene_fingerprint(env.model)}-{skill}-"
+            f"{shape_hash}-v{version}.json")
+
+
+def _load_record(name: str, use_disk: bool) -> dict[str, Any] | None:
+    """The cached record ``name`` from the user's cache, else the shipped plans; None if
+    neither has a readable one (a damaged file is planned again and overwritten)."""
+    for folder in (cache_dir(), SHIPPED_DIR) if use_disk else ():
+        try:
+            record = json.loads((folder / name).read_text())
+        except (OSError, ValueError):
+            continue
+        if isinstance(record, dict) and "candidate" in record:
+            return record
+    return None
+
+
+def _store_record(name: str, record: dict[str, Any]) -> None:
+    try:
+        path = cache_dir() / name
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(f".{os.getpid()}.tmp")
+        tmp.write_text(json.dumps(record))
+        os.replace(tmp, path)  # atomic: parallel workers never read half a file
+    except OSError:
+        pass  # a read-only home: keep the plan for this process only
+
+
+def sandbox_env(env: Any) -> Any:
+    """A private env of ``env``'s task and robot for planning (a coarse camera: the expert
+    never looks)."""
+    from kite_envs.env import KiteEnv
+
+    return KiteEnv(type(env.task)(), env.embodiment, num_points=16, camera_resolution=8)
+
+
 def verified(env: Any, skill: str, shape: tuple[float, ...], kind: type[T], candidates: Callable[[], Iterable[T]],
              plan: Callable[[Any, T], list[Waypoint]], use_disk: bool = True, strict: bool = False) -> T:
     """The first of ``candidates()`` (instances of the dataclass ``kind``) whose
@@ -199,33 +242,26 @@ def verified(env: Any, skill: str, shape: tuple[float, ...], kind: type[T], cand
     key = (embodiment, task, skill, shape)  # the object itself: an id could be reused
     if key in _VERIFIED:
         return _VERIFIED[key]
-    shape_hash = hashlib.sha256(json.dumps([round(float(v), 9) for v in shape]).encode()).hexdigest()[:12]
-    name = (f"{embodiment.name}-{robot_fingerprint(embodiment)}-{task}-{scene_fingerprint(env.model)}-{skill}-"
-            f"{shape_hash}-v{PLANNER_VERSION}.json")
-    for folder in (cache_dir(), SHIPPED_DIR) if use_disk else ():
+    name = _cache_name(env, skill, shape)
+    record = _load_record(name, use_disk)
+    if record is not None:
         try:
-            record = json.loads((folder / name).read_text())
             chosen = _from_json(kind, record["candidate"])
-        except FileNotFoundError:
-            continue
-        except (OSError, ValueError, KeyError, TypeError):
-            continue  # a damaged cache file: plan again (and overwrite it)
+        except (KeyError, TypeError, ValueError):
+            record = None  # a damaged cache file: plan again (and overwrite it)
+    if record is not None:
         if not record.get("verified", True):
             _unverified(embodiment, task, skill, record.get("candidates", 0), record.get("wins", 0), strict)
         _VERIFIED[key] = chosen
         return chosen
-    from kite_envs.env import KiteEnv
-
-    sandbox = KiteEnv(type(env.task)(), embodiment, num_points=16, camera_resolution=8)
+    sandbox = sandbox_env(env)
     chosen, best, success, tried_candidates = None, -1, False, 0
     for candidate in candidates():  # may be lazy: later candidates are searched only if needed
         tried_candidates += 1
         chosen = candidate if chosen is None else chosen
         wins = 0
         for tried, seed in enumerate(SANDBOX_SEEDS, start=1):
-            sandbox.reset(seed=seed)
-            steps = timed(plan(sandbox, candidate), sandbox.target, sandbox.max_delta)
-            wins += rollout(sandbox, steps, sandbox.task.horizon)
+            wins += succeeds(sandbox, seed, lambda: plan(sandbox, candidate))
             if wins < tried:  # one lost: this candidate cannot win them all
                 break
         if wins > best:
@@ -238,16 +274,44 @@ def verified(env: Any, skill: str, shape: tuple[float, ...], kind: type[T], cand
         raise PlanningError(f"scripted expert: the {skill} skill found no candidate at all for {embodiment.name}")
     _VERIFIED[key] = chosen
     if use_disk:  # unverified plans too: a later process warns again but need not search again
-        try:
-            path = cache_dir() / name
-            path.parent.mkdir(parents=True, exist_ok=True)
-            tmp = path.with_suffix(f".{os.getpid()}.tmp")
-            tmp.write_text(json.dumps({"robot": embodiment.name, "task": task, "skill": skill, "shape": list(shape),
-                                       "verified": success, "candidates": tried_candidates, "wins": best,
-                                       "sandbox_episodes": len(SANDBOX_SEEDS), "candidate": _to_json(chosen)}))
-            os.replace(tmp, path)  # atomic: parallel workers never read half a file
-        except OSError:
-            pass  # a read-only home: keep the plan for this process only
+        _store_record(name, {"robot": embodiment.name, "task": task, "skill": skill, "shape": list(shape),
+                             "verified": success, "candidates": tried_candidates, "wins": best,
+                             "sandbox_episodes": len(SANDBOX_SEEDS), "candidate": _to_json(chosen)})
     if not success:
         _unverified(embodiment, task, skill, tried_candidates, best, strict)
     return chosen
+
+
+def succeeds(sandbox: Any, seed: int, plan: Callable[[], list[Waypoint]]) -> bool:
+    """Reset ``sandbox`` to ``seed``, run the waypoints ``plan()`` makes for that episode
+    (called after the reset: they depend on the object), True on success."""
+    sandbox.reset(seed=seed)
+    return rollout(sandbox, timed(plan(), sandbox.target, sandbox.max_delta), sandbox.task.horizon)
+
+
+def measured(env: Any, skill: str, shape: tuple[float, ...], kind: type[T], measure: Callable[[Any], T],
+             use_disk: bool = True) -> T:
+    """``measure(sandbox_env)`` (an instance of the dataclass ``kind``: what a skill found out
+    about a verified plan in the sandbox), cached like :func:`verified` under ``skill``."""
+    key = (env.embodiment, env.task.name, skill, shape)
+    if key in _VERIFIED:
+        return _VERIFIED[key]
+    name = _cache_name(env, skill, shape)
+    record = _load_record(name, use_disk)
+    result = None
+    if record is not None:
+        try:
+            result = _from_json(kind, record["candidate"])
+        except (KeyError, TypeError, ValueError):
+            result = None
+    if result is None:
+        sandbox = sandbox_env(env)
+        try:
+            result = measure(sandbox)
+        finally:
+            sandbox.close()
+        if use_disk:
+            _store_record(name, {"robot": env.embodiment.name, "task": env.task.name, "skill": skill,
+                                 "shape": list(shape), "verified": True, "candidate": _to_json(result)})
+    _VERIFIED[key] = result
+    return result
