@@ -10,9 +10,12 @@ recipe() {
 }
 # The gradient steps of the grid's shipped joint_bc checkpoint of a task (few_shot.sh keeps
 # kite-baselines' default of 2000 for its N-demonstration runs).
+# BottlePump 6000: on the v2 demonstrations (the hold keeps its heading) the Wuji hand's
+# in-domain joint_bc went from 38 % at 2000 steps to 80 % at 6000 (validation seeds, docs/baselines.md).
 recipe_steps() {
   case "$1" in
     KeyboardPress) echo 8000 ;;
+    BottlePump) echo 6000 ;;
     *) echo 2000 ;;
   esac
 }

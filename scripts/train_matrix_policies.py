@@ -16,7 +16,7 @@ where it stopped (a policy already in ``--out`` is skipped).
 
 ``--agent joint_bc`` does the same for the source-space BC baseline, with the grid's
 recipe of each task (``scripts/bc_recipe.sh``: its options and steps, KeyboardPress 8000 as
-on the grid, the other tasks 2000); ``--ship`` then copies them into ``baselines/checkpoints/``
+on the grid, BottlePump 6000, CubePick 2000); ``--ship`` then copies them into ``baselines/checkpoints/``
 through ``scripts/ship_baselines.py``:
 
     python scripts/train_matrix_policies.py --agent joint_bc --out DIR
