@@ -29,7 +29,8 @@ import numpy as np
 from kite_envs.embodiments.base import Embodiment
 from kite_envs.experts.grasp import PinchGrasp, grasp_candidates, grasp_plan, sandbox_grasp_plan
 from kite_envs.experts.hold_press import (TURN_SEEDS, ClearTurns, HoldPress, canonical_shape, clear_turns,
-                                          hold_press_plan, hold_press_search, sandbox_hold_press_plan)
+                                          hold_press_plan, hold_press_search, sandbox_hold_press_plan,
+                                          steady_turn)
 from kite_envs.experts.plans import (PLANNING_SEED, SANDBOX_SEEDS, PlanningError, PlanningWarning, Waypoint,
                                      clear_plan_caches, measured, target_at, timed, verified)
 from kite_envs.experts.postures import hand_postures, press_posture
@@ -93,7 +94,7 @@ class ScriptedExpert:
                 turns = measured(env, "hold_turns", shape.key() + tuple(np.round(hold.squeeze, 9)), ClearTurns,
                                  lambda sandbox: clear_turns(sandbox, hold, SANDBOX_SEEDS[:TURN_SEEDS]),
                                  use_disk=self.plan_cache)
-                waypoints += hold_press_plan(self.embodiment, goal, hold, turns)
+                waypoints += hold_press_plan(self.embodiment, goal, hold, steady_turn(goal.yaw, turns.sectors))
             else:
                 raise TypeError(f"no expert skill for goal {type(goal).__name__}")
         self._plan = timed(waypoints, env.target, env.max_delta)

@@ -41,7 +41,7 @@ import numpy as np
 
 from kite_envs.embodiments.base import Embodiment
 from kite_envs.experts.ik import align, axis_angle, dls_ik, inside_cylinder, place, rot_z, turn, with_wrist, wrist_angles
-from kite_envs.experts.plans import Waypoint
+from kite_envs.experts.plans import Waypoint, succeeds
 from kite_envs.embodiments.wrist import HAND_MOUNT_QUAT
 from kite_envs.experts.postures import hand_postures
 from kite_envs.kinematics import quat_to_mat
@@ -375,17 +375,14 @@ def steady_turn(heading: float, sectors: np.ndarray | None) -> float:
 
 
 def hold_press_plan(embodiment: Embodiment, goal: HoldAndPress, candidate: HoldPress,
-                    turns: ClearTurns | None = None, relative_turn: float | None = None) -> list[Waypoint]:
+                    yaw: float | None = None) -> list[Waypoint]:
     """Turn into the hold's orientation high up, come down onto the pre pose, hold, press
     step by step (aiming beyond the pressed pose, so the servos push the part home), let the
-    part back up, keep holding. The hold turns about the held axis by :func:`steady_turn`
-    within ``turns`` (without: with the object's heading), or by ``relative_turn`` (rad)
-    from the heading when given (the sweep of :func:`clear_turns`)."""
+    part back up, keep holding. The canonical solution is turned about the held axis to
+    world yaw ``yaw`` (rad; default the object's heading; the expert's is
+    :func:`steady_turn`)."""
     centre = goal.hold.centre[:2]
-    if relative_turn is not None:
-        yaw = goal.yaw + relative_turn
-    else:
-        yaw = steady_turn(goal.yaw, None if turns is None else turns.sectors)
+    yaw = goal.yaw if yaw is None else yaw
     pre, touch, squeeze, pressed = (turn(q, yaw, centre) for q in
                                     (candidate.pre, candidate.touch, candidate.squeeze, candidate.pressed))
     hi = embodiment.joint_limits[2, 1]
@@ -415,12 +412,12 @@ def clear_turns(sandbox: Any, candidate: HoldPress, seeds: tuple[int, ...]) -> C
     (:data:`TURN_STEP`), each turn on the sandbox episodes ``seeds``, and keep the sectors
     where all succeed (:func:`clear_sectors`). What limits them is the object's parts in
     the hand's way (a nozzle under a finger) and the wrist's reach round the object."""
-    from kite_envs.experts.plans import succeeds
-
     turns = np.arange(-np.pi, np.pi - 1e-9, TURN_STEP)
     clear = np.zeros(len(turns), dtype=bool)
     for i, relative in enumerate(turns):
-        clear[i] = all(succeeds(sandbox, seed, lambda: hold_press_plan(
-            sandbox.embodiment, sandbox.task.expert_goals(sandbox.model, sandbox.data)[0], candidate,
-            relative_turn=float(relative))) for seed in seeds)
+        def plan() -> list[Waypoint]:
+            goal = sandbox.task.expert_goals(sandbox.model, sandbox.data)[0]
+            return hold_press_plan(sandbox.embodiment, goal, candidate, yaw=goal.yaw + float(relative))
+
+        clear[i] = all(succeeds(sandbox, seed, plan) for seed in seeds)
     return ClearTurns(clear_sectors(turns, clear))
