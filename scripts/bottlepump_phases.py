@@ -7,6 +7,7 @@ press while held (fraction of travel), the stroke's last state (ready / started 
 / interrupted / done) and how the episode ended; then the counts per phase.
 
     python scripts/bottlepump_phases.py --agent oracle --target Composite --episodes 6
+    python scripts/bottlepump_phases.py --agent kite --target Composite --episodes 12 --seed 2000000
 """
 
 from __future__ import annotations
@@ -42,10 +43,12 @@ def main() -> None:
     parser.add_argument("--target", default="Composite")
     parser.add_argument("--source", default="WujiHand")
     parser.add_argument("--episodes", type=int, default=6)
+    parser.add_argument("--seed", type=int, default=EVAL_SEED_START,
+                        help="first seed (default the evaluation seeds'; 2000000 for the validation seeds)")
     args = parser.parse_args()
     env = gym.make(f"KITE/BottlePump-{args.target}-v0")
     agent = make_agent(args.agent, env, source=args.source)
-    rows = [run(env, agent, EVAL_SEED_START + k) for k in range(args.episodes)]
+    rows = [run(env, agent, args.seed + k) for k in range(args.episodes)]
     env.close()
     for r in rows:
         print(f"seed {r['seed']}: held from step {r['first_held']}, deepest press while held "
