@@ -22,6 +22,7 @@ from kite_agents.canonical import empty_patches
 from kite_agents.checkpoints import combined_digest
 from kite_agents.encoder import ContactEncoder
 from kite_agents.models import load_deployment, load_policy
+from kite_agents.pacing import WAIT_MM, WAIT_STEPS, HandPacing
 from kite_agents.policy import IntentPolicy
 
 POLICY_POINTS = 256  # points of the cloud pi reads per step (a seeded subset; it was trained on 256)
@@ -57,6 +58,11 @@ class PolicyLoop:
 class KiteAgent:
     """KITE zero-shot: a source-trained intent policy, the target's kinematic decoder.
 
+    ``kite`` also waits for the hand (:class:`kite_agents.pacing.HandPacing`): while the
+    hand is still on its way to the decoder's last command (more than ``wait_mm`` mm off
+    and closing in), pi is not stepped and the decoder gets the same latent again, for at
+    most ``wait_steps`` steps in a row; ``kite-paper`` does not wait (``wait_mm=0``).
+
     ``target_demos=N`` (``kite-eval --agent-opt target_demos=N``) loads the policy
     fine-tuned on N demonstrations of this env's robot instead (``kite-train policy
     --target ROBOT --target-demos N``): the few-shot study. The default, 0, is zero-shot.
@@ -65,7 +71,8 @@ class KiteAgent:
     name = "kite"
     privileged = False
 
-    def __init__(self, env: Any, *, source: str | None = None, refine: bool = True, target_demos: int = 0) -> None:
+    def __init__(self, env: Any, *, source: str | None = None, refine: bool = True, target_demos: int = 0,
+                 wait_mm: float = WAIT_MM, wait_steps: int = WAIT_STEPS) -> None:
         parts = load_deployment(env, source, refine)
         self.task, self.source, self.encoder, self.decoder = parts.task, parts.source, parts.encoder, parts.decoder
         encoder_digest = parts.encoder_digest
@@ -76,10 +83,12 @@ class KiteAgent:
         if not refine:
             self.name = "kite-paper"
         self.loop = PolicyLoop(self.policy, self.encoder)
+        self.pacing = HandPacing(self.decoder, wait_mm, wait_steps)
 
     def reset(self, seed: int) -> None:
         self.loop.reset(seed)
         self.decoder.reset()
+        self.pacing.reset()
 
     def intent(self, observation: dict[str, np.ndarray]) -> torch.Tensor:
         """z_t from the cloud and z_{t-1} (updates the agent's latent)."""
@@ -87,10 +96,11 @@ class KiteAgent:
         return self.loop.z[0]
 
     def act(self, observation: dict[str, np.ndarray]) -> np.ndarray:
-        z = self.intent(observation)
+        # pi waits for the hand: the same latent again while the hand is on its way.
+        z = self.loop.z[0] if self.pacing.hold(observation["qpos"]) else self.intent(observation)
         return self.decoder.decode(observation["qpos"], z).astype(np.float32)
 
 
 def make_kite_paper(env: Any, *, source: str | None = None) -> KiteAgent:
-    """``kite-paper``: KITE with the decoder's output as is (no FK refinement)."""
-    return KiteAgent(env, source=source, refine=False)
+    """``kite-paper``: KITE with the decoder's output as is (no FK refinement, no wait)."""
+    return KiteAgent(env, source=source, refine=False, wait_mm=0.0)

@@ -115,6 +115,12 @@ class IntentDecoder:
         points = np.zeros(0, dtype=np.int64) if self._previous is None else np.asarray(self._previous[1])
         return asked, points
 
+    @property
+    def last_command(self) -> np.ndarray | None:
+        """The configuration (n,) the last :meth:`decode` returned with the refinement
+        (``None`` before the first step, and without refinement)."""
+        return self._command
+
     def route(self, q_t: np.ndarray, patches: np.ndarray) -> np.ndarray:
         """The patches (K, 8) the refinement realises this step for the asked ``patches``:
         as asked, or the last press let up, or a waypoint toward a press asked from afar

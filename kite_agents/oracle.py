@@ -12,7 +12,10 @@ let-up): while the target has
 completed fewer stages than the source had at the next frame, the frame stays at the last
 one of the stage the target is in, and a target ahead skips to its stage's first frame.
 Replayed by the clock alone, a decoder that took longer over a key than the source's
-expert was asked for the next key before it had pressed this one.
+expert was asked for the next key before it had pressed this one. With ``wait_mm`` > 0
+(``kite-eval --agent-opt wait_mm=40``) it also holds its frame while the hand is on its
+way, as ``kite`` does (:class:`kite_agents.pacing.HandPacing`); the default replays
+without.
 """
 
 from __future__ import annotations
@@ -28,6 +31,7 @@ from kite_agents.canonical import canonicalize
 from kite_agents.checkpoints import combined_digest
 from kite_agents.labels import episode_labels
 from kite_agents.models import load_deployment
+from kite_agents.pacing import WAIT_STEPS, HandPacing
 
 
 def replay_frame(stages: np.ndarray, frame: int, stage: int) -> int:
@@ -46,7 +50,8 @@ class OracleAgent:
     name = "oracle"
     privileged = True
 
-    def __init__(self, env: Any, *, source: str | None = None, refine: bool = True) -> None:
+    def __init__(self, env: Any, *, source: str | None = None, refine: bool = True, wait_mm: float = 0.0,
+                 wait_steps: int = WAIT_STEPS) -> None:
         parts = load_deployment(env, source, refine)
         self.task, self.source, self.encoder, self.decoder = parts.task, parts.source, parts.encoder, parts.decoder
         self.version = kite_envs.__version__
@@ -57,6 +62,7 @@ class OracleAgent:
         self._z: torch.Tensor | None = None
         self._stages = np.zeros(1, dtype=np.int64)
         self._frame = -1
+        self.pacing = HandPacing(self.decoder, wait_mm, wait_steps)
 
     def source_labels(self, seed: int) -> np.ndarray:
         """(F, K, 8) intent labels of the source expert's sandbox episode of ``seed``."""
@@ -83,9 +89,11 @@ class OracleAgent:
         self._z = self.encoder(torch.from_numpy(labels))
         self._frame = -1
         self.decoder.reset()
+        self.pacing.reset()
 
     def act(self, observation: dict[str, np.ndarray]) -> np.ndarray:
         if self._z is None:
             raise RuntimeError("call agent.reset(seed) after env.reset before act()")
-        self._frame = replay_frame(self._stages, self._frame, self._env.task.progress())
+        if not self.pacing.hold(observation["qpos"]) or self._frame < 0:
+            self._frame = replay_frame(self._stages, self._frame, self._env.task.progress())
         return self.decoder.decode(observation["qpos"], self._z[self._frame]).astype(np.float32)

@@ -16,6 +16,7 @@ import argparse
 
 import gymnasium as gym
 
+from kite_agents.evaluation.cli import agent_options
 from kite_agents.interface import make_agent
 from kite_envs.seeds import EVAL_SEED_START
 
@@ -43,11 +44,13 @@ def main() -> None:
     parser.add_argument("--target", default="Composite")
     parser.add_argument("--source", default="WujiHand")
     parser.add_argument("--episodes", type=int, default=6)
+    parser.add_argument("--agent-opt", action="append", default=[], metavar="KEY=VALUE",
+                        help="an agent option, as kite-eval's (a JSON value, else a string)")
     parser.add_argument("--seed", type=int, default=EVAL_SEED_START,
                         help="first seed (default the evaluation seeds'; 2000000 for the validation seeds)")
     args = parser.parse_args()
     env = gym.make(f"KITE/BottlePump-{args.target}-v0")
-    agent = make_agent(args.agent, env, source=args.source)
+    agent = make_agent(args.agent, env, source=args.source, **agent_options(args.agent_opt))
     rows = [run(env, agent, args.seed + k) for k in range(args.episodes)]
     env.close()
     for r in rows:

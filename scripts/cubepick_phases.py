@@ -24,6 +24,7 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
+from kite_agents.evaluation.cli import agent_options
 from kite_agents.interface import make_agent
 from kite_envs.seeds import EVAL_SEED_START
 
@@ -98,12 +99,14 @@ def main() -> None:
     parser.add_argument("--target", default="WujiHand")
     parser.add_argument("--source", default="Gripper")
     parser.add_argument("--episodes", type=int, default=6)
+    parser.add_argument("--agent-opt", action="append", default=[], metavar="KEY=VALUE",
+                        help="an agent option, as kite-eval's (a JSON value, else a string)")
     parser.add_argument("--first-seed", type=int, default=EVAL_SEED_START)
     parser.add_argument("--trace", type=int, default=0, metavar="N",
                         help="print the first N steps of each episode (kite / oracle agents)")
     args = parser.parse_args()
     env = gym.make(f"KITE/CubePick-{args.target}-v0")
-    agent = make_agent(args.agent, env, source=args.source)
+    agent = make_agent(args.agent, env, source=args.source, **agent_options(args.agent_opt))
     rows = [run(env, agent, args.first_seed + k, args.trace) for k in range(args.episodes)]
     env.close()
     for r in rows:

@@ -499,6 +499,35 @@ def test_last_step_names_the_asked_press_and_the_template_point_that_makes_it():
     assert len(decoder.last_step[0]) == 0 and len(decoder.last_step[1]) == 0
 
 
+def test_kite_waits_for_a_hand_on_its_way_but_not_for_a_stopped_one():
+    """pi is not stepped while the hand is still closing in on the decoder's command (the
+    decoder gets the same latent again); a hand at its command, or one that has stopped
+    short of it (held by contact), lets pi move on."""
+    env = gym.make("KITE/CubePick-BarrettHand-v0")
+    obs, _ = env.reset(seed=10_000_000)
+
+    def started() -> tuple:
+        agent = make_agent("kite", env, source="Gripper")
+        agent.reset(10_000_000)
+        agent.act(obs)  # from 24 cm up, pi's first latent asks for a grasp far below
+        return agent, agent.loop.z.clone(), agent.decoder.last_command.copy()
+
+    def at(q: np.ndarray) -> dict:
+        return dict(obs, qpos=q.astype(obs["qpos"].dtype))
+
+    agent, z1, command = started()
+    halfway = obs["qpos"] + 0.5 * (command - obs["qpos"])
+    assert agent.pacing.gap_mm(halfway) > 40.0
+    agent.act(at(halfway))
+    assert torch.equal(agent.loop.z, z1)  # on its way: pi waits
+    agent.act(at(halfway))
+    assert not torch.equal(agent.loop.z, z1)  # no nearer than a step ago: pi moves on
+
+    agent, z1, command = started()
+    agent.act(at(command))
+    assert not torch.equal(agent.loop.z, z1)  # there: pi moves on
+
+
 def test_the_oracle_replay_waits_for_the_target_at_each_stage():
     """The oracle replays the source expert's frames one per step, but holds the last frame
     of a stage (KeyboardPress: up to the next key's press) until the target has completed

@@ -131,6 +131,18 @@ def _agent_options(agents: list[str], pairs: list[str]) -> list[tuple[str, dict[
     return [(a, options[a]) for a in agents]
 
 
+def agent_options(pairs: list[str]) -> dict[str, Any]:
+    """``KEY=VALUE`` pairs (``--agent-opt`` without an agent prefix) as keyword options:
+    each value a JSON value, else the string."""
+    options: dict[str, Any] = {}
+    for pair in pairs:
+        key, sep, value = pair.partition("=")
+        if not sep or not key:
+            raise ValueError(f"agent option {pair!r}: expected KEY=VALUE")
+        options[key] = _parse_value(value)
+    return options
+
+
 def _env_options(pairs: list[str]) -> dict[str, Any]:
     kwargs: dict[str, Any] = {}
     for pair in pairs:
