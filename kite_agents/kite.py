@@ -1,7 +1,9 @@
 """The KITE agent: z_t = pi(o_t, z_{t-1}); action = D_target(q_t, z_t).
 
-``kite`` decodes with the FK refinement (:class:`kite_agents.models.IntentDecoder`);
-``kite-paper`` uses the decoder's output as is, as the paper does. The policy sees only
+``kite`` decodes with the FK refinement (:class:`kite_agents.models.IntentDecoder`) and
+holds pi's latent while the hand is still on its way to the decoder's command
+(:class:`kite_agents.pacing.HandPacing`); ``kite-paper`` uses the decoder's output as is,
+as the paper does, and does not pace. The policy sees only
 the object point cloud and its part flags (``point_cloud``, ``point_features``) and its
 own previous latent; the decoder sees the joint state (``qpos``) and the intent.
 
