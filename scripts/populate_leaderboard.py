@@ -17,7 +17,7 @@ from kite_leaderboard import site
 from kite_leaderboard.submission import SUBMISSIONS_DIR, file, validate
 
 METHODS = {
-    "kite": "KITE (this suite's implementation, FK-refined decoder)",
+    "kite": "KITE (this suite's implementation, FK-refined decoder, paced to the hand)",
     "kite-paper": "KITE (decoder output as is)",
     "kite-nolatent": "KITE without the latent (decoder on the canonical contacts; ablation)",
     "oracle": "Oracle intent (replayed source expert's contacts, target decoder)",
