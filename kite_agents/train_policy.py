@@ -75,6 +75,12 @@ class PolicyTraining:
     validation: dict[str, float] = field(default_factory=dict)
 
 
+def held_out_episodes(episodes: np.ndarray, seed: int) -> np.ndarray:
+    """The episode ids (a tenth of ``episodes``, drawn with ``seed``) that policy training
+    holds out for its validation figures."""
+    return np.random.default_rng(seed).choice(episodes, size=len(episodes) // 10, replace=False)
+
+
 def train(frames: Frames, encoder: ContactEncoder, *, steps: int = 3000, batch: int = 128, lr: float = 1e-3,
           seed: int = 0, occlusion: float = 0.5, progress: bool = True, log_every: int = 50,
           initial: IntentPolicy | None = None, anchored: bool = True,
@@ -89,7 +95,7 @@ def train(frames: Frames, encoder: ContactEncoder, *, steps: int = 3000, batch: 
     generator = torch.Generator().manual_seed(seed)
     encoder.requires_grad_(False)
     episodes = np.unique(frames.episode)
-    held = set(np.random.default_rng(seed).choice(episodes, size=len(episodes) // 10, replace=False).tolist())
+    held = set(held_out_episodes(episodes, seed).tolist())
     is_val = np.isin(frames.episode, list(held))
     train_idx, val_idx = np.flatnonzero(~is_val), np.flatnonzero(is_val)
     emphasis_idx = np.zeros(0, dtype=np.int64) if emphasis is None else np.flatnonzero(np.asarray(emphasis) & ~is_val)

@@ -22,11 +22,11 @@ import torch
 from kite_agents import train_policy
 from kite_agents.canonical import empty_patches
 from kite_agents.encoder import patch_error_mm
+from kite_agents.kite import POLICY_POINTS
 from kite_agents.models import load_encoder, load_policy
 from kite_agents.policy import IntentPolicy
 from kite_envs import demos
 
-POINTS = 256  # as the kite agent: a seeded 256-point subset of each cloud
 
 
 def frame_bin(t: int) -> str:
@@ -44,7 +44,7 @@ def replay(policy: IntentPolicy, encoder, frames: train_policy.Frames, episodes:
     for episode in episodes:
         z_own = encoder(torch.from_numpy(empty_patches((1,))))
         for t, i in enumerate(np.flatnonzero(frames.episode == episode)):
-            pick = rng.choice(frames.points.shape[1], size=min(POINTS, frames.points.shape[1]), replace=False)
+            pick = rng.choice(frames.points.shape[1], size=min(POLICY_POINTS, frames.points.shape[1]), replace=False)
             points = torch.from_numpy(frames.points[i, pick])[None]
             features = torch.from_numpy(frames.features[i, pick])[None]
             label = torch.from_numpy(frames.labels[i])[None]
@@ -68,7 +68,7 @@ def main() -> None:
     policy, _meta, _ = load_policy(args.task, args.source, digest, args.source, 0)
     frames = train_policy.demo_frames(demos.load_or_record(args.task, args.source, args.demos), max_episodes=args.demos)
     episodes = np.unique(frames.episode)
-    held = np.random.default_rng(0).choice(episodes, size=max(1, len(episodes) // 10), replace=False)
+    held = train_policy.held_out_episodes(episodes, 0)
     result = replay(policy, encoder, frames, np.sort(held), np.random.default_rng(0))
     print(f"pi {args.task} from {args.source}, {len(held)} held-out episodes: median patch error (mm) / "
           f"frames with a different patch count")
