@@ -6,7 +6,9 @@ seeds and prints, per episode: the first step a robot link touched the cube, the
 step two links touched it from opposite sides (a pinch: contact normals more than 120
 degrees apart), how far the cube was pushed across the table before that pinch (mm),
 the highest lift (mm) and its step, the lift at the end, which links touched the cube at
-its highest, and how the episode ended; then the counts per phase. ``--trace N`` also
+its highest, the cube's start yaw (modulo its 90-degree symmetry, in [-45, 45)) and how
+the episode ended; then the counts per phase, and the successes split by the yaw's sign
+(a decoder that pinches a cube turned one way and not the other shows there). ``--trace N`` also
 prints the first N steps of each episode: per asked patch its position relative to the
 cube (mm, world axes) and normal, the link chosen for it, how far that link's chosen point
 is from it in the commanded configuration and in the robot's present one (mm), and where
@@ -66,6 +68,8 @@ def run(env: gym.Env, agent, seed: int, trace: int = 0) -> dict:
     obs, info = env.reset(seed=seed)
     agent.reset(seed)
     start = np.asarray(info["object_pos"], dtype=float).copy()
+    w, _x, _y, z = np.asarray(info["object_quat"], dtype=float)  # a turn about the vertical
+    yaw = (np.degrees(2 * np.arctan2(z, w)) + 45.0) % 90.0 - 45.0
     first_touch = first_pinch = None
     pushed = 0.0
     best = (-1.0, None, ())
@@ -88,7 +92,7 @@ def run(env: gym.Env, agent, seed: int, trace: int = 0) -> dict:
         if terminated or truncated:
             reason = "success" if info.get("is_success") else (info.get("failure") or "time limit")
             break
-    return {"seed": seed, "first_touch": first_touch, "first_pinch": first_pinch, "pushed_mm": 1000 * pushed,
+    return {"seed": seed, "yaw": yaw, "first_touch": first_touch, "first_pinch": first_pinch, "pushed_mm": 1000 * pushed,
             "max_lift_mm": 1000 * best[0], "max_lift_step": best[1], "links_at_max": best[2],
             "end_lift_mm": 1000 * float(info["lift_height"]), "end": reason}
 
@@ -110,7 +114,7 @@ def main() -> None:
     rows = [run(env, agent, args.first_seed + k, args.trace) for k in range(args.episodes)]
     env.close()
     for r in rows:
-        print(f"seed {r['seed']}: touch {r['first_touch']}, pinch {r['first_pinch']}, pushed "
+        print(f"seed {r['seed']}: yaw {r['yaw']:+.0f} deg, touch {r['first_touch']}, pinch {r['first_pinch']}, pushed "
               f"{r['pushed_mm']:.0f} mm before the pinch, max lift {r['max_lift_mm']:.0f} mm at step "
               f"{r['max_lift_step']} by {', '.join(r['links_at_max']) or 'nothing'}, end lift "
               f"{r['end_lift_mm']:.0f} mm, ended: {r['end']}")
@@ -120,6 +124,9 @@ def main() -> None:
     done = sum(r["end"] == "success" for r in rows)
     print(f"{args.agent} CubePick {args.source} -> {args.target}, {len(rows)} episodes: touched {touched}, "
           f"pinched {pinches}, lifted >= 10 cm {lifted}, succeeded {done}")
+    for sign, name in ((1, ">= 0"), (-1, "< 0")):
+        side = [r for r in rows if (r["yaw"] >= 0) == (sign > 0)]
+        print(f"  cube yaw {name}: succeeded {sum(r['end'] == 'success' for r in side)} of {len(side)}")
 
 
 if __name__ == "__main__":
