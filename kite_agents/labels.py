@@ -21,7 +21,10 @@ source episode (``c_t``: the canonical patches of the frame's contact set):
   :data:`RELEASE_SPEED` per frame: the pump head coming back up under the finger) is moved
   ``SQUEEZE`` *out* instead of in: pushing 6 mm into a head that is being let up held it
   40 % down, and following it exactly still held the Composite's stick on it (60 %), so
-  the stroke never completed.
+  the stroke never completed. ``let_up="presses"`` follows only presses out (the
+  patches of no opposing pair); a grasp's contacts are then squeezed however they move
+  (in CubePick the Gripper's pad contacts drift outward in 15.8 % of the frames, and
+  "all" lets the grasp out there).
 * **a grasp is approached as a grasp**: when an opposing pair (a squeeze) is made within
   :data:`GRASP_WINDOW` frames of the first contact, the touches before the grasp is
   complete (the squeezing frame of that window with the most patches: the neck pinch
@@ -71,15 +74,24 @@ def backed_off(patches: np.ndarray, frames_to_contact: float | None) -> np.ndarr
     return out
 
 
-def pushed(patches: np.ndarray, before: np.ndarray | None) -> np.ndarray:
+LET_UP = ("all", "presses")  # which contacts moving out along their normals are followed out (pushed)
+
+
+def pushed(patches: np.ndarray, before: np.ndarray | None, let_up: str = "all") -> np.ndarray:
     """Patches (K, 8) moved :data:`SQUEEZE` into the object, except those moving out of it
     (faster than :data:`RELEASE_SPEED` along their normal since the frame ``before``),
     which are moved :data:`SQUEEZE` *out*: a press being let up is let up, or the
-    spring-loaded pump head never comes all the way back up under the target robot."""
+    spring-loaded pump head never comes all the way back up under the target robot.
+    ``let_up``: "all" such patches, or only "presses" (those of no opposing pair)."""
+    if let_up not in LET_UP:
+        raise ValueError(f"let_up must be one of {LET_UP}, got {let_up!r}")
     depth = np.full(len(patches), SQUEEZE, dtype=np.float32)
     if before is not None and (before[:, 7] > 0.5).any():
         earlier = before[before[:, 7] > 0.5]
-        for k in np.flatnonzero(patches[:, 7] > 0.5):
+        followed = patches[:, 7] > 0.5
+        if let_up == "presses":
+            followed &= ~squeezed(patches)
+        for k in np.flatnonzero(followed):
             gap = np.linalg.norm(earlier[:, :3] - patches[k, :3], axis=1)
             if gap.min() < MATCH_RADIUS:
                 outward = float((patches[k, :3] - earlier[gap.argmin(), :3]) @ patches[k, 3:6])
@@ -95,8 +107,9 @@ def frame_patches(points: np.ndarray, normals: np.ndarray, counts: np.ndarray) -
     return np.stack([canonicalize(points[t, :counts[t]], normals[t, :counts[t]]) for t in range(len(counts))])
 
 
-def episode_labels(patches: np.ndarray) -> np.ndarray:
-    """(F, K, 8) intent labels from the frames' canonical patches (F, K, 8); see the module docstring."""
+def episode_labels(patches: np.ndarray, let_up: str = "all") -> np.ndarray:
+    """(F, K, 8) intent labels from the frames' canonical patches (F, K, 8); see the module
+    docstring (``let_up``: :func:`pushed`'s)."""
     frames = len(patches)
     has = patches[:, :, 7].max(axis=1) > 0
     labels = empty_patches((frames,))
@@ -113,7 +126,7 @@ def episode_labels(patches: np.ndarray) -> np.ndarray:
     for t in range(frames):
         ahead = min(t + LOOKAHEAD, frames - 1)
         if has[ahead]:
-            labels[t] = pushed(patches[ahead], patches[ahead - 1] if ahead > 0 else None)
+            labels[t] = pushed(patches[ahead], patches[ahead - 1] if ahead > 0 else None, let_up)
             continue
         future = contact_frames[contact_frames > ahead]
         if len(future):

@@ -15,7 +15,8 @@ Replayed by the clock alone, a decoder that took longer over a key than the sour
 expert was asked for the next key before it had pressed this one. With ``wait_mm`` > 0
 (``kite-eval --agent-opt wait_mm=40``) it also holds its frame while the hand is on its
 way, as ``kite`` does (:class:`kite_agents.pacing.HandPacing`); the default replays
-without.
+without. ``let_up`` (``--agent-opt let_up=presses``): the labels' let-up rule, as
+``kite-train policy --let-up`` (:func:`kite_agents.labels.pushed`).
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ import torch
 import kite_envs
 from kite_agents.canonical import canonicalize
 from kite_agents.checkpoints import combined_digest
-from kite_agents.labels import episode_labels
+from kite_agents.labels import LET_UP, episode_labels
 from kite_agents.models import load_deployment
 from kite_agents.pacing import WAIT_STEPS, HandPacing
 
@@ -51,7 +52,10 @@ class OracleAgent:
     privileged = True
 
     def __init__(self, env: Any, *, source: str | None = None, refine: bool = True, wait_mm: float = 0.0,
-                 wait_steps: int = WAIT_STEPS) -> None:
+                 wait_steps: int = WAIT_STEPS, let_up: str = "all") -> None:
+        if let_up not in LET_UP:
+            raise ValueError(f"oracle: let_up must be one of {', '.join(LET_UP)}, got {let_up!r}")
+        self.let_up = let_up
         parts = load_deployment(env, source, refine)
         self.task, self.source, self.encoder, self.decoder = parts.task, parts.source, parts.encoder, parts.decoder
         self.version = kite_envs.__version__
@@ -81,7 +85,7 @@ class OracleAgent:
             frames.append(canonicalize(info["contact_points"], info["contact_normals"]))
             stages.append(task.progress())
             done = terminated or truncated
-        return episode_labels(np.stack(frames)), np.array(stages, dtype=np.int64)
+        return episode_labels(np.stack(frames), self.let_up), np.array(stages, dtype=np.int64)
 
     @torch.no_grad()
     def reset(self, seed: int) -> None:

@@ -29,6 +29,7 @@ import numpy as np
 
 import kite_envs
 from kite_agents import checkpoints
+from kite_agents.labels import LET_UP
 from kite_envs.embodiments.arguments import add_robot_file_arguments, given, robot_file_options
 
 KITE_VERSION = "1"  # the architecture and training recipe; stored in every checkpoint
@@ -176,13 +177,15 @@ def train_policy_command(args: argparse.Namespace) -> int:
             raise SystemExit("kite-train: --target-demos needs --target (the robot whose demonstrations fine-tune pi)")
         target = kite_envs.embodiments.load(args.target).name
         initial, _, _ = load_policy(task, source, encoder_digest)
-    frames = train_policy.demo_frames(demos.load_or_record(task, source, args.demos), max_episodes=args.demos)
+    frames = train_policy.demo_frames(demos.load_or_record(task, source, args.demos), max_episodes=args.demos,
+                                      let_up=args.let_up)
     emphasis = None
     if n_target:
         # Fine-tuned on the target's N demonstrations beside the source's, the target's drawn
         # as TARGET_SHARE of every batch: tuned on the N alone, pi forgot the source's
         # (KeyboardPress Wuji -> Allegro, 20 episodes: 20/20 zero-shot, 0/20 after 10 Allegro demos).
-        extra = train_policy.demo_frames(demos.load_or_record(task, target, n_target), max_episodes=n_target)
+        extra = train_policy.demo_frames(demos.load_or_record(task, target, n_target), max_episodes=n_target,
+                                         let_up=args.let_up)
         emphasis = np.concatenate([np.zeros(len(frames.labels), bool), np.ones(len(extra.labels), bool)])
         frames = train_policy.Frames.concat([frames, extra])
     steps = args.steps if args.steps is not None else (FINETUNE_STEPS if n_target else 3000)
@@ -201,7 +204,7 @@ def train_policy_command(args: argparse.Namespace) -> int:
             "encoder_sha256": encoder_digest, "validation": result.validation,
             "target": target, "target_demos": n_target, "anchored": bool(result.policy.anchored),
             "target_share": TARGET_SHARE if n_target else 0.0,
-            "occlusion": args.occlusion}
+            "occlusion": args.occlusion, "let_up": args.let_up}
     name = checkpoints.policy_file(task, source, target, n_target)
     path = checkpoints.save(out, name, {"policy": result.policy}, meta)
     print(f"wrote {path}")
@@ -239,6 +242,10 @@ def build_parser() -> argparse.ArgumentParser:
     pol.add_argument("--head", choices=("anchored", "pooled"), default="anchored",
                      help="anchored: patch centroids point at cloud points (default); pooled: regressed "
                      "from the pooled cloud feature (the earlier head)")
+    pol.add_argument("--let-up", choices=LET_UP, default="all",
+                     help="which demonstrated contacts moving out along their normals the labels follow out "
+                     "instead of pushing in: all (default) or presses only, a grasp squeezed however its "
+                     "contacts move (the shipped CubePick-from-Gripper pi's labels)")
     pol.add_argument("--occlusion", type=float, default=0.5, metavar="P",
                      help="share of training clouds with a random 2-6 cm blob of points dropped, as a link "
                      "in the line of sight would (occlusion augmentation; 0: none; default 0.5)")

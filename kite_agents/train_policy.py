@@ -48,14 +48,16 @@ class Frames:
                         ("points", "features", "labels", "previous", "episode")))
 
 
-def demo_frames(dataset: Any, max_episodes: int | None = None) -> Frames:
-    """Every frame of a ``kite-demos`` Minari dataset with its intent label."""
+def demo_frames(dataset: Any, max_episodes: int | None = None, let_up: str = "all") -> Frames:
+    """Every frame of a ``kite-demos`` Minari dataset with its intent label (``let_up``:
+    :func:`kite_agents.labels.pushed`'s)."""
     pts, feats, labels, prev, episode = [], [], [], [], []
     for i, ep in enumerate(dataset.iterate_episodes()):
         if max_episodes is not None and i >= max_episodes:
             break
         info = ep.infos
-        lab = episode_labels(frame_patches(info["contact_points"], info["contact_normals"], info["contact_count"]))
+        lab = episode_labels(frame_patches(info["contact_points"], info["contact_normals"], info["contact_count"]),
+                             let_up)
         pts.append(ep.observations["point_cloud"])
         feats.append(ep.observations["point_features"])
         labels.append(lab)

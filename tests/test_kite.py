@@ -315,6 +315,28 @@ def test_labels_approach_a_grasp_as_a_grasp_and_let_a_press_up():
     np.testing.assert_allclose(labels[32, :2], shifted(pinch, -SQUEEZE)[:2], atol=1e-6)  # the hold still squeezes
 
 
+def test_labels_let_a_press_up_but_with_presses_only_keep_squeezing_a_grasp_that_drifts_out():
+    """``let_up="presses"``: a pinch whose contacts drift outward (pads sliding on a cube) is
+    still squeezed; "all" lets it out. A press rising under the finger is let up either way."""
+    pinch = canonicalize(*_pinch(np.random.default_rng(0), 5))
+    frames = np.zeros((20, MAX_PATCHES, 8), dtype=np.float32)
+    frames[5:] = pinch
+    drift = 0.001 * np.arange(15)[:, None]  # 1 mm a frame out along each pad's normal
+    frames[5:, :2, :3] += frames[5:, :2, 3:6] * drift[:, None]
+    frames[5:, 2] = [0.0, 0.0, 0.06, 0.0, 0.0, 1.0, 0.0, 1.0]  # a press on top ...
+    frames[12:, 2, 2] += 0.001 * np.arange(8)  # ... rising from frame 12
+    t = 14  # looks two frames ahead: both pads and the press are moving out
+    ahead = frames[t + 2]
+    for let_up in ("all", "presses"):
+        labels = episode_labels(frames, let_up=let_up)
+        np.testing.assert_allclose(labels[t, 2, 2], ahead[2, 2] + SQUEEZE, atol=1e-6)  # the press let up
+        pads_out = ((labels[t, :2, :3] - ahead[:2, :3]) * ahead[:2, 3:6]).sum(axis=1)  # along each normal
+        expected = SQUEEZE if let_up == "all" else -SQUEEZE
+        np.testing.assert_allclose(pads_out, [expected, expected], atol=1e-6)
+    with pytest.raises(ValueError, match="let_up"):
+        episode_labels(frames, let_up="none")
+
+
 def test_a_new_hold_and_press_is_searched_for_and_a_thumb_opposes_a_finger():
     """Both contacts of a new pinch near the one contact before it are a new pinch (not that
     contact moving); for a neck-sized pinch with a press above it, asked of the open
@@ -526,6 +548,13 @@ def test_kite_waits_for_a_hand_on_its_way_but_not_for_a_stopped_one():
     agent, z1, command = started()
     agent.act(at(command))
     assert not torch.equal(agent.loop.z, z1)  # there: pi moves on
+
+
+def test_the_oracle_refuses_an_unknown_let_up_rule_by_name():
+    env = gym.make("KITE/CubePick-Gripper-v0", num_points=16, camera_resolution=4)
+    with pytest.raises(ValueError, match="let_up must be one of all, presses"):
+        make_agent("oracle", env, let_up="squeezes")
+    env.close()
 
 
 def test_the_oracle_replay_waits_for_the_target_at_each_stage():
