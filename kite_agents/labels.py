@@ -77,14 +77,19 @@ def backed_off(patches: np.ndarray, frames_to_contact: float | None) -> np.ndarr
 LET_UP = ("all", "presses")  # which contacts moving out along their normals are followed out (pushed)
 
 
+def check_let_up(let_up: str) -> str:
+    """``let_up`` if it is one of :data:`LET_UP`, else a ValueError naming them."""
+    if let_up not in LET_UP:
+        raise ValueError(f"let_up must be one of {', '.join(LET_UP)}, got {let_up!r}")
+    return let_up
+
+
 def pushed(patches: np.ndarray, before: np.ndarray | None, let_up: str = "all") -> np.ndarray:
     """Patches (K, 8) moved :data:`SQUEEZE` into the object, except those moving out of it
     (faster than :data:`RELEASE_SPEED` along their normal since the frame ``before``),
     which are moved :data:`SQUEEZE` *out*: a press being let up is let up, or the
     spring-loaded pump head never comes all the way back up under the target robot.
     ``let_up``: "all" such patches, or only "presses" (those of no opposing pair)."""
-    if let_up not in LET_UP:
-        raise ValueError(f"let_up must be one of {LET_UP}, got {let_up!r}")
     depth = np.full(len(patches), SQUEEZE, dtype=np.float32)
     if before is not None and (before[:, 7] > 0.5).any():
         earlier = before[before[:, 7] > 0.5]
@@ -110,6 +115,7 @@ def frame_patches(points: np.ndarray, normals: np.ndarray, counts: np.ndarray) -
 def episode_labels(patches: np.ndarray, let_up: str = "all") -> np.ndarray:
     """(F, K, 8) intent labels from the frames' canonical patches (F, K, 8); see the module
     docstring (``let_up``: :func:`pushed`'s)."""
+    check_let_up(let_up)
     frames = len(patches)
     has = patches[:, :, 7].max(axis=1) > 0
     labels = empty_patches((frames,))

@@ -30,7 +30,7 @@ import torch
 import kite_envs
 from kite_agents.canonical import canonicalize
 from kite_agents.checkpoints import combined_digest
-from kite_agents.labels import LET_UP, episode_labels
+from kite_agents.labels import check_let_up, episode_labels
 from kite_agents.models import load_deployment
 from kite_agents.pacing import WAIT_STEPS, HandPacing
 
@@ -53,9 +53,7 @@ class OracleAgent:
 
     def __init__(self, env: Any, *, source: str | None = None, refine: bool = True, wait_mm: float = 0.0,
                  wait_steps: int = WAIT_STEPS, let_up: str = "all") -> None:
-        if let_up not in LET_UP:
-            raise ValueError(f"oracle: let_up must be one of {', '.join(LET_UP)}, got {let_up!r}")
-        self.let_up = let_up
+        self.let_up = check_let_up(let_up)  # before the decoders load: a typo fails at once
         parts = load_deployment(env, source, refine)
         self.task, self.source, self.encoder, self.decoder = parts.task, parts.source, parts.encoder, parts.decoder
         self.version = kite_envs.__version__

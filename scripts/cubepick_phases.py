@@ -92,8 +92,8 @@ def run(env: gym.Env, agent, seed: int, trace: int = 0) -> dict:
         if terminated or truncated:
             reason = "success" if info.get("is_success") else (info.get("failure") or "time limit")
             break
-    return {"seed": seed, "yaw": yaw, "first_touch": first_touch, "first_pinch": first_pinch, "pushed_mm": 1000 * pushed,
-            "max_lift_mm": 1000 * best[0], "max_lift_step": best[1], "links_at_max": best[2],
+    return {"seed": seed, "yaw": yaw, "first_touch": first_touch, "first_pinch": first_pinch,
+            "pushed_mm": 1000 * pushed, "max_lift_mm": 1000 * best[0], "max_lift_step": best[1], "links_at_max": best[2],
             "end_lift_mm": 1000 * float(info["lift_height"]), "end": reason}
 
 
@@ -124,8 +124,8 @@ def main() -> None:
     done = sum(r["end"] == "success" for r in rows)
     print(f"{args.agent} CubePick {args.source} -> {args.target}, {len(rows)} episodes: touched {touched}, "
           f"pinched {pinches}, lifted >= 10 cm {lifted}, succeeded {done}")
-    for sign, name in ((1, ">= 0"), (-1, "< 0")):
-        side = [r for r in rows if (r["yaw"] >= 0) == (sign > 0)]
+    for name, turned_up in ((">= 0", True), ("< 0", False)):
+        side = [r for r in rows if (r["yaw"] >= 0) == turned_up]
         print(f"  cube yaw {name}: succeeded {sum(r['end'] == 'success' for r in side)} of {len(side)}")
 
 

@@ -28,7 +28,6 @@ from kite_agents.policy import IntentPolicy
 from kite_envs import demos
 
 
-
 def frame_bin(t: int) -> str:
     if t < 12:
         return f"{t}"
