@@ -21,10 +21,11 @@ source episode (``c_t``: the canonical patches of the frame's contact set):
   :data:`RELEASE_SPEED` per frame: the pump head coming back up under the finger) is moved
   ``SQUEEZE`` *out* instead of in: pushing 6 mm into a head that is being let up held it
   40 % down, and following it exactly still held the Composite's stick on it (60 %), so
-  the stroke never completed. ``let_up="presses"`` follows only presses out (the
-  patches of no opposing pair); a grasp's contacts are then squeezed however they move
-  (in CubePick the Gripper's pad contacts drift outward in 15.8 % of the frames, and
-  "all" lets the grasp out there).
+  the stroke never completed. Only presses are followed out (the patches of no opposing
+  pair, ``let_up="presses"``, the default): a grasp's contacts are squeezed however they
+  move. In CubePick the Gripper's pad contacts drift outward in 15.8 % of the frames, and
+  following every contact out (``let_up="all"``, the rule before 2026-12-25, with which
+  the shipped BottlePump pis were trained) lets the grasp out there.
 * **a grasp is approached as a grasp**: when an opposing pair (a squeeze) is made within
   :data:`GRASP_WINDOW` frames of the first contact, the touches before the grasp is
   complete (the squeezing frame of that window with the most patches: the neck pinch
@@ -34,6 +35,13 @@ source episode (``c_t``: the canonical patches of the frame's contact set):
   single-finger touch, the target robot met the pinch with that finger on the neck and
   its thumb 10 cm away, swung the hand round to oppose them and tipped the bottle; given
   the pinch alone, it chose a pinch from which no third finger reached the pump head.
+  Of that window's frames with the most patches, the first whose pinch opposes within
+  25 degrees (:data:`SETTLED_COS`) is the grasp aimed at, if there is one: the Wuji
+  hand's fingertips close on the cube's top edges first (their normals 54 degrees apart
+  from opposing, 25 mm above the centre) and settle on its faces at mid-height six frames
+  later, and approached toward the edges the target robots pinched the top (``oracle``
+  from the Wuji hand: 4 of 60 cubes lifted on the matrix's cells, 11 of 60 aimed at the
+  settled grasp).
 * **after the last contact**: the last contact set moved out by ``max`` (let go, back
   off). An episode without contacts gets empty patches.
 """
@@ -54,6 +62,7 @@ STANDOFF_RATE = 0.005  # m per frame of time to contact
 RELEASE_SPEED = 0.0005  # m per frame out along the normal: a contact being let up
 MATCH_RADIUS = 0.02  # m: a patch this close to one of the frame before is the same contact
 GRASP_WINDOW = 12  # frames (0.6 s): a squeeze this soon after the first contact is what the approach aims at
+SETTLED_COS = -0.9  # a grasp whose normals oppose this well (within 25 deg) has settled on the object's faces
 
 
 def backed_off(patches: np.ndarray, frames_to_contact: float | None) -> np.ndarray:
@@ -77,6 +86,13 @@ def backed_off(patches: np.ndarray, frames_to_contact: float | None) -> np.ndarr
 LET_UP = ("all", "presses")  # which contacts moving out along their normals are followed out (pushed)
 
 
+def opposition(patches: np.ndarray) -> float:
+    """The least cosine between two present patches' normals of ``patches`` (K, 8): -1 for
+    a pinch on parallel faces, 1 for a set of one patch."""
+    normals = patches[patches[:, 7] > 0.5, 3:6]
+    return float((normals @ normals.T).min()) if len(normals) else 1.0
+
+
 def check_let_up(let_up: str) -> str:
     """``let_up`` if it is one of :data:`LET_UP`, else a ValueError naming them."""
     if let_up not in LET_UP:
@@ -84,12 +100,12 @@ def check_let_up(let_up: str) -> str:
     return let_up
 
 
-def pushed(patches: np.ndarray, before: np.ndarray | None, let_up: str = "all") -> np.ndarray:
+def pushed(patches: np.ndarray, before: np.ndarray | None, let_up: str = "presses") -> np.ndarray:
     """Patches (K, 8) moved :data:`SQUEEZE` into the object, except those moving out of it
     (faster than :data:`RELEASE_SPEED` along their normal since the frame ``before``),
     which are moved :data:`SQUEEZE` *out*: a press being let up is let up, or the
     spring-loaded pump head never comes all the way back up under the target robot.
-    ``let_up``: "all" such patches, or only "presses" (those of no opposing pair)."""
+    ``let_up``: only "presses" (those of no opposing pair; the default), or "all" such patches."""
     depth = np.full(len(patches), SQUEEZE, dtype=np.float32)
     if before is not None and (before[:, 7] > 0.5).any():
         earlier = before[before[:, 7] > 0.5]
@@ -112,7 +128,7 @@ def frame_patches(points: np.ndarray, normals: np.ndarray, counts: np.ndarray) -
     return np.stack([canonicalize(points[t, :counts[t]], normals[t, :counts[t]]) for t in range(len(counts))])
 
 
-def episode_labels(patches: np.ndarray, let_up: str = "all") -> np.ndarray:
+def episode_labels(patches: np.ndarray, let_up: str = "presses") -> np.ndarray:
     """(F, K, 8) intent labels from the frames' canonical patches (F, K, 8); see the module
     docstring (``let_up``: :func:`pushed`'s)."""
     check_let_up(let_up)
@@ -126,7 +142,9 @@ def episode_labels(patches: np.ndarray, let_up: str = "all") -> np.ndarray:
     grasp = squeezes[(squeezes >= contact_frames[0]) & (squeezes <= contact_frames[0] + GRASP_WINDOW)]
     if len(grasp):  # the touches before the grasp is complete are part of its approach
         count = patches[grasp, :, 7].sum(axis=1)
-        complete = int(grasp[int(np.argmax(count))])
+        fullest = grasp[count == count.max()]
+        settled = [int(f) for f in fullest if opposition(patches[f]) < SETTLED_COS]
+        complete = settled[0] if settled else int(fullest[0])
         has[contact_frames[0]:complete] = False
         contact_frames = np.flatnonzero(has)
     for t in range(frames):

@@ -242,10 +242,10 @@ def build_parser() -> argparse.ArgumentParser:
     pol.add_argument("--head", choices=("anchored", "pooled"), default="anchored",
                      help="anchored: patch centroids point at cloud points (default); pooled: regressed "
                      "from the pooled cloud feature (the earlier head)")
-    pol.add_argument("--let-up", choices=LET_UP, default="all",
+    pol.add_argument("--let-up", choices=LET_UP, default="presses",
                      help="which demonstrated contacts moving out along their normals the labels follow out "
-                     "instead of pushing in: all (default) or presses only, a grasp squeezed however its "
-                     "contacts move (the shipped CubePick-from-Gripper pi's labels)")
+                     "instead of pushing in: presses only (default; a grasp is squeezed however its contacts "
+                     "move) or all (the rule the shipped BottlePump pis were trained with)")
     pol.add_argument("--occlusion", type=float, default=0.5, metavar="P",
                      help="share of training clouds with a random 2-6 cm blob of points dropped, as a link "
                      "in the line of sight would (occlusion augmentation; 0: none; default 0.5)")

@@ -48,7 +48,7 @@ class Frames:
                         ("points", "features", "labels", "previous", "episode")))
 
 
-def demo_frames(dataset: Any, max_episodes: int | None = None, let_up: str = "all") -> Frames:
+def demo_frames(dataset: Any, max_episodes: int | None = None, let_up: str = "presses") -> Frames:
     """Every frame of a ``kite-demos`` Minari dataset with its intent label (``let_up``:
     :func:`kite_agents.labels.pushed`'s)."""
     pts, feats, labels, prev, episode = [], [], [], [], []

@@ -9,6 +9,8 @@ at 0.38 MB keep the shipped checkpoints under the issue's 20 MB).
 
     python scripts/train_matrix_policies.py --out ~/.local/share/kite/matrix-policies
     python scripts/train_matrix_policies.py --out DIR --ship        # copy the finished ones in
+    python scripts/train_matrix_policies.py --out DIR --replace --only CubePick:ShadowHand   # retrain a shipped one
+    python scripts/train_matrix_policies.py --out DIR --ship --replace --only CubePick:ShadowHand
 
 Each policy takes 10-20 min on one core (recording the source's demonstrations with the
 scripted expert, then 3000 gradient steps), so all 17 take hours: the script resumes
@@ -98,8 +100,9 @@ def matrix_pairs() -> list[tuple[str, str]]:
     return sorted(pairs, key=lambda p: (TASK_ORDER.index(p[0]) if p[0] in TASK_ORDER else len(TASK_ORDER), p[1]))
 
 
-def ship(out: Path) -> list[str]:
-    """Copy every policy in ``out`` that the package lacks into it, in float16."""
+def ship(out: Path, replace: list[tuple[str, ...]] | None = None) -> list[str]:
+    """Copy every policy in ``out`` that the package lacks into it, in float16 (and those
+    of the ``replace`` pairs over the shipped ones)."""
     import torch
 
     from kite_agents.policy import IntentPolicy
@@ -107,7 +110,8 @@ def ship(out: Path) -> list[str]:
     shipped = []
     for task, source in matrix_pairs():
         name = checkpoints.policy_file(task, source)
-        if (SHIPPED / name).exists() or not (out / name).exists():
+        replacing = (task, source) in (replace or [])
+        if ((SHIPPED / name).exists() and not replacing) or not (out / name).exists():
             continue
         groups, meta, _digest = checkpoints.load(out / name)
         policy = IntentPolicy(int(meta["num_features"]), anchored=bool(meta.get("anchored", False)))
@@ -127,14 +131,20 @@ def main() -> int:
     parser.add_argument("--ship", action="store_true", help="copy the finished ones into the package, float16")
     parser.add_argument("--only", nargs="*", metavar="TASK:SOURCE[:TARGET]",
                         help="train just these pairs (retarget: cells, or every cell of a pair)")
+    parser.add_argument("--replace", action="store_true",
+                        help="kite: train the --only pairs even where a policy ships, and with --ship copy "
+                             "them over the shipped ones (a retrain on changed labels)")
     args = parser.parse_args()
+    if args.replace and (args.agent != "kite" or not args.only):
+        parser.error("--replace takes --agent kite and the pairs to retrain in --only")
+    replace = [tuple(p.split(":")) for p in args.only] if args.replace else []
     out = Path(args.out).expanduser()
     if args.ship and args.agent in ("retarget", "physics_retarget"):
         parser.error(f"{args.agent}'s matrix checkpoints are not shipped (105 of them): --out is where kite-eval finds them")
     if args.ship and args.agent == "joint_bc":
         return subprocess.call([sys.executable, str(SCRIPTS / "ship_baselines.py"), str(out)])
     if args.ship:
-        for name in ship(out):
+        for name in ship(out, replace):
             print(f"shipped {name}")
         return 0
     out.mkdir(parents=True, exist_ok=True)
@@ -154,7 +164,7 @@ def main() -> int:
         task, source = key[:2]
         shipped, trained, cmd = (cell_job(args.agent, *key, out) if per_cell
                                  else job(args.agent, task, source, args.demos, out))
-        if shipped.exists() or trained.exists():
+        if trained.exists() or (shipped.exists() and tuple(key) not in replace):
             continue
         start = time.perf_counter()
         print(" ".join(cmd), flush=True)

@@ -333,8 +333,34 @@ def test_labels_let_a_press_up_but_with_presses_only_keep_squeezing_a_grasp_that
         pads_out = ((labels[t, :2, :3] - ahead[:2, :3]) * ahead[:2, 3:6]).sum(axis=1)  # along each normal
         expected = SQUEEZE if let_up == "all" else -SQUEEZE
         np.testing.assert_allclose(pads_out, [expected, expected], atol=1e-6)
+    # pi's labels follow presses only unless told otherwise (kite-train policy's default)
+    np.testing.assert_array_equal(episode_labels(frames), episode_labels(frames, let_up="presses"))
     with pytest.raises(ValueError, match="let_up"):
         episode_labels(frames, let_up="none")
+
+
+def test_a_grasp_is_approached_as_it_settles_on_the_faces_not_where_fingertips_first_close_on_edges():
+    """Fingertips that first close on a cube's top edges (normals tilted 25 degrees down,
+    130 apart: already a squeeze) and settle on its faces four frames later: the approach
+    aims at the settled pinch, and the edge frames are part of it."""
+    settled = canonicalize(*_pinch(np.random.default_rng(0), 5))  # pads on x = +-2.5 cm, normals level
+    edges = settled.copy()
+    edges[:2, 2] += 0.02  # 2 cm higher, at the top edges ...
+    tilt = np.radians(25.0)
+    edges[:2, 3:6] = [[np.cos(tilt), 0.0, -np.sin(tilt)], [-np.cos(tilt), 0.0, -np.sin(tilt)]]  # ... from above
+    frames = np.zeros((30, MAX_PATCHES, 8), dtype=np.float32)
+    frames[10:14] = edges
+    frames[14:] = settled
+    labels = episode_labels(frames)
+    goal = shifted(settled, -SQUEEZE)
+    for t in range(12):  # up to two frames before the settled grasp: backed off from it, closing in
+        out = ((labels[t, :2, :3] - goal[:2, :3]) * goal[:2, 3:6]).sum(axis=1)
+        np.testing.assert_allclose(out, min(STANDOFF_MAX, STANDOFF_RATE * (12 - t)), atol=1e-6)
+        np.testing.assert_allclose(labels[t, :2, 3:6], settled[:2, 3:6], atol=1e-6)
+    np.testing.assert_allclose(labels[12], goal, atol=1e-6)  # then squeezed where it settles
+    # With no settled frame in the window the first of the fullest frames stays the aim.
+    frames[14:] = edges
+    np.testing.assert_allclose(episode_labels(frames)[9, :2, 3:6], edges[:2, 3:6], atol=1e-6)
 
 
 def test_a_new_hold_and_press_is_searched_for_and_a_thumb_opposes_a_finger():
