@@ -18,9 +18,9 @@ way, as ``kite`` does (:class:`kite_agents.pacing.HandPacing`); the default repl
 without. ``let_up`` (``--agent-opt let_up=presses``): the labels' let-up rule, as
 ``kite-train policy --let-up`` (:func:`kite_agents.labels.pushed`). Its default here stays
 "all", the rule every committed ``oracle`` figure was measured with (pi's labels follow
-only presses out by default; on CubePick the two rules gave the oracle 17 / 11 and
-17 / 10 of 20, Barrett / Allegro, validation seeds; KeyboardPress's labels are the same
-under both).
+only presses out by default; on CubePick the oracle lifted 17 / 11 of 20 with "presses"
+and 17 / 10 with "all", Barrett / Allegro, validation seeds; KeyboardPress's labels are
+the same under both).
 """
 
 from __future__ import annotations
