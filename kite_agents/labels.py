@@ -37,7 +37,7 @@ source episode (``c_t``: the canonical patches of the frame's contact set):
   the pinch alone, it chose a pinch from which no third finger reached the pump head.
   Of that window's frames with the most patches, the first whose pinch opposes within
   25 degrees (:data:`SETTLED_COS`) is the grasp aimed at, if there is one: the Wuji
-  hand's fingertips close on the cube's top edges first (their normals 54 degrees apart
+  hand's fingertips close on the cube's top edges first (their normals 53 degrees apart
   from opposing, 25 mm above the centre) and settle on its faces at mid-height six frames
   later, and approached toward the edges the target robots pinched the top (``oracle``
   from the Wuji hand: 4 of 60 cubes lifted on the matrix's cells, 11 of 60 aimed at the
@@ -128,6 +128,23 @@ def frame_patches(points: np.ndarray, normals: np.ndarray, counts: np.ndarray) -
     return np.stack([canonicalize(points[t, :counts[t]], normals[t, :counts[t]]) for t in range(len(counts))])
 
 
+def grasp_aim(patches: np.ndarray) -> int | None:
+    """The frame of ``patches`` (F, K, 8) whose grasp the approach aims at (module docstring:
+    "a grasp is approached as a grasp"), or None if no squeeze is made within
+    :data:`GRASP_WINDOW` frames of the first contact."""
+    contact_frames = np.flatnonzero(patches[:, :, 7].max(axis=1) > 0)
+    if len(contact_frames) == 0:
+        return None
+    squeezes = np.flatnonzero([squeezed(frame).any() for frame in patches])
+    grasp = squeezes[(squeezes >= contact_frames[0]) & (squeezes <= contact_frames[0] + GRASP_WINDOW)]
+    if len(grasp) == 0:
+        return None
+    count = patches[grasp, :, 7].sum(axis=1)
+    fullest = grasp[count == count.max()]
+    settled = [int(f) for f in fullest if opposition(patches[f]) < SETTLED_COS]
+    return settled[0] if settled else int(fullest[0])
+
+
 def episode_labels(patches: np.ndarray, let_up: str = "presses") -> np.ndarray:
     """(F, K, 8) intent labels from the frames' canonical patches (F, K, 8); see the module
     docstring (``let_up``: :func:`pushed`'s)."""
@@ -138,13 +155,8 @@ def episode_labels(patches: np.ndarray, let_up: str = "presses") -> np.ndarray:
     contact_frames = np.flatnonzero(has)
     if len(contact_frames) == 0:
         return labels
-    squeezes = np.flatnonzero([squeezed(frame).any() for frame in patches])
-    grasp = squeezes[(squeezes >= contact_frames[0]) & (squeezes <= contact_frames[0] + GRASP_WINDOW)]
-    if len(grasp):  # the touches before the grasp is complete are part of its approach
-        count = patches[grasp, :, 7].sum(axis=1)
-        fullest = grasp[count == count.max()]
-        settled = [int(f) for f in fullest if opposition(patches[f]) < SETTLED_COS]
-        complete = settled[0] if settled else int(fullest[0])
+    complete = grasp_aim(patches)
+    if complete is not None:  # the touches before the grasp is complete are part of its approach
         has[contact_frames[0]:complete] = False
         contact_frames = np.flatnonzero(has)
     for t in range(frames):
