@@ -392,6 +392,7 @@ def _run_cli(capsys, *args: str) -> tuple[int, str, str]:
     (["--agent", "random", "--agent-opt", "noise=1", "--task", "CubePick", "--target", "wuji"],
      ["does not take option(s) noise"]),
     (["--agent", "expert", "--grid", "--task", "CubePick"], ["give one of --grid, --matrix"]),
+    (["--agent", "expert", "--grid", "--validation", "--seed", "2000100"], ["pass --seed or --validation, not both"]),
     (["--agent", "expert"], ["say what to evaluate"]),
 ])
 def test_cli_errors_name_the_valid_choices(capsys, tmp_path, args, expected):
@@ -430,10 +431,17 @@ def test_cli_runs_a_cell_and_writes_table_results_and_heatmap(capsys, tmp_path):
 
 def test_cli_defaults_are_the_benchmarks():
     args = cli.build_parser().parse_args(["--agent", "expert", "--task", "CubePick", "--target", "wuji"])
-    assert (args.episodes, args.seed, args.env_opt, args.backend) == (seeds.EVAL_EPISODES, seeds.EVAL_SEED_START,
-                                                                      [], "local")
+    assert (args.episodes, args.env_opt, args.backend) == (seeds.EVAL_EPISODES, [], "local")
     spec = cli._spec(args)
+    assert spec.first_seed == seeds.EVAL_SEED_START
     assert spec.env_kwargs == {} and spec.cells == [C.Cell("CubePick", None, "WujiHand")]
+
+
+def test_cli_validation_runs_on_the_validation_seeds_apart_from_training_and_evaluation():
+    args = cli.build_parser().parse_args(["--agent", "expert", "--task", "CubePick", "--target", "wuji", "--validation"])
+    spec = cli._spec(args)
+    assert spec.first_seed == seeds.VALIDATION_SEED_START == seeds.VALIDATION_SEEDS[0]
+    assert seeds.TRAIN_SEED_END <= seeds.VALIDATION_SEEDS[0] and seeds.VALIDATION_SEEDS[-1] < seeds.EVAL_SEEDS[0]
 
 
 def test_videos_of_the_first_episodes(tmp_path):

@@ -67,8 +67,11 @@ def build_parser() -> argparse.ArgumentParser:
     what.add_argument("--env-opt", action="append", default=[], metavar="KEY=VALUE",
                       help="extra gym.make option (default: none, the benchmark's settings)")
     what.add_argument("--episodes", type=int, default=seeds.EVAL_EPISODES, help="episodes per cell (default %(default)s)")
-    what.add_argument("--seed", type=int, default=seeds.EVAL_SEED_START,
-                      help="first evaluation seed (default %(default)s, the canonical evaluation seeds)")
+    what.add_argument("--seed", type=int, default=None,
+                      help=f"first evaluation seed (default {seeds.EVAL_SEED_START}, the canonical evaluation seeds)")
+    what.add_argument("--validation", action="store_true",
+                      help=f"first seed {seeds.VALIDATION_SEED_START}, the validation seeds: for choosing checkpoints "
+                           "and settings without fitting the evaluation seeds (instead of --seed)")
     what.add_argument("--allow-train-seeds", action="store_true",
                       help=f"allow seeds below {seeds.TRAIN_SEED_END} (the demonstration/training range)")
     add_robot_file_arguments(p.add_argument_group("import options for --target-file"))
@@ -155,6 +158,19 @@ def _env_options(pairs: list[str]) -> dict[str, Any]:
     return kwargs
 
 
+def _first_seed(args: argparse.Namespace) -> int:
+    """The run's first seed: ``--seed``, or the validation seeds' start with ``--validation``,
+    else the canonical evaluation seeds' start."""
+    from kite_envs import seeds
+
+    if args.validation:
+        if args.seed is not None:
+            raise ValueError(f"--validation starts at the validation seeds' first seed ({seeds.VALIDATION_SEED_START});"
+                             " pass --seed or --validation, not both")
+        return seeds.VALIDATION_SEED_START
+    return seeds.EVAL_SEED_START if args.seed is None else args.seed
+
+
 def _spec(args: argparse.Namespace):
     import kite_envs
     from kite_agents.evaluation import cells as C
@@ -192,7 +208,7 @@ def _spec(args: argparse.Namespace):
             raise ValueError("name a --target embodiment (or --target-file)")
         cells, kind = C.custom_cells(_split_list(args.task), args.source, targets, files, options), "custom"
     return Evaluation(agents=_agent_options(agents, args.agent_opt), cells=cells, protocol=kind,
-                      episodes=args.episodes, first_seed=args.seed, allow_train_seeds=args.allow_train_seeds,
+                      episodes=args.episodes, first_seed=_first_seed(args), allow_train_seeds=args.allow_train_seeds,
                       env_kwargs=_env_options(args.env_opt))
 
 
