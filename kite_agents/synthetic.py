@@ -43,6 +43,21 @@ class Triples:
     points: np.ndarray  # (B, K) seed template point of each patch (-1 for padding)
 
 
+def _gather(flat: np.ndarray, index: np.ndarray, num_points: int) -> np.ndarray:
+    """``values[b, index[b, ...]]`` for ``flat`` = values (B, T, 3) reshaped to (B * T, 3).
+
+    One ``np.take`` on flat row numbers: an order of magnitude faster than NumPy's
+    advanced indexing with a broadcast row index, and the same values."""
+    offset = (np.arange(index.shape[0]) * num_points).reshape((-1,) + (1,) * (index.ndim - 1))
+    return np.take(flat, (index + offset).ravel(), axis=0).reshape(index.shape + (3,))
+
+
+def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Dot product over a last axis of 3 (broadcasting): the sum written out, several
+    times faster than ``(a * b).sum(-1)`` and the same to the bit."""
+    return a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1] + a[..., 2] * b[..., 2]
+
+
 class SyntheticIntents:
     """Sampler of :class:`Triples` for one embodiment (see the module docstring)."""
 
@@ -85,11 +100,15 @@ class SyntheticIntents:
         first_distal = rng.uniform(size=batch) < 0.7
         seeds[:, 0] = np.where(first_distal, rng.choice(self.distal, size=batch), rng.integers(T, size=batch))
         rows = np.arange(batch)
-        first_normal = normals[rows, seeds[:, 0]]  # (B, 3)
+        flat_points, flat_normals = points.reshape(-1, 3), normals.reshape(-1, 3)
+        first_normal = _gather(flat_normals, seeds[:, 0], T)  # (B, 3)
         for k in range(1, MAX_PATCHES):
             cand = rng.integers(T, size=(batch, _CANDIDATES))
-            taken = (self.body[cand][:, :, None] == self.body[seeds[:, :k]][:, None, :]).any(-1)  # (B, C)
-            opposing = (normals[rows[:, None], cand] * first_normal[:, None]).sum(-1)  # cos, lower = more opposed
+            cand_body = np.take(self.body, cand)
+            taken = np.zeros(cand.shape, dtype=bool)  # (B, C): on a link a seed already uses
+            for j in range(k):
+                taken |= cand_body == self.body[seeds[:, j]][:, None]
+            opposing = _dot(_gather(flat_normals, cand, T), first_normal[:, None])  # cos, lower = more opposed
             want_opposed = rng.uniform(size=batch) < 0.5
             score = np.where(want_opposed[:, None], opposing, rng.uniform(size=cand.shape)) + 10.0 * taken
             seeds[:, k] = cand[rows, score.argmin(axis=1)]
@@ -98,12 +117,13 @@ class SyntheticIntents:
         poke = rng.uniform(size=(batch, MAX_PATCHES)) < 1 / 3
         index = np.where(poke[..., None], self.poke_index[seeds], self.gather_index[seeds])  # (B, K, M)
         weight = np.where(poke[..., None], self.poke_weight[seeds], self.gather_weight[seeds]) * present[..., None]
-        member_points = points[rows[:, None, None], index]  # (B, K, M, 3)
-        member_normals = normals[rows[:, None, None], index]
-        centre = (weight[..., None] * member_points).sum(axis=2)
-        normal = -(weight[..., None] * member_normals).sum(axis=2)
+        member_points = _gather(flat_points, index, T)  # (B, K, M, 3)
+        member_normals = _gather(flat_normals, index, T)
+        centre = np.einsum("bkm,bkmj->bkj", weight, member_points)  # weighted means over the members
+        normal = -np.einsum("bkm,bkmj->bkj", weight, member_normals)
         normal /= np.maximum(np.linalg.norm(normal, axis=-1, keepdims=True), 1e-9)
-        spread = (weight * ((member_points - centre[:, :, None]) ** 2).sum(-1)).sum(axis=2)
+        offset = member_points - centre[:, :, None]
+        spread = np.einsum("bkm,bkm->bk", weight, _dot(offset, offset))
         patches = np.zeros((batch, MAX_PATCHES, PATCH_DIM), dtype=np.float32)
         patches[..., :3] = centre
         patches[..., 3:6] = normal
