@@ -38,7 +38,7 @@ from tqdm import tqdm
 
 from kite_agents import checkpoints
 from kite_agents.encoder import mlp
-from kite_agents.pointnet import CLOUD_SCALE, PointCloudEncoder, occlude
+from kite_agents.pointnet import CLOUD_SCALE, PointCloudEncoder, occlude, pick_points, subsample
 
 SHIPPED_DIR = Path(__file__).with_name("checkpoints")
 TRAIN_POINTS = 256  # cloud points per frame seen in a training step and at run time
@@ -174,7 +174,8 @@ class BCPolicy(nn.Module):
     """
 
     def __init__(self, num_features: int, num_joints: int, width: int = 256, cloud_width: int = 128,
-                 modes: int = 5, horizon: int = 8, layout: bool = False, anchor: str = "cloud") -> None:
+                 modes: int = 5, horizon: int = 8, layout: bool = False, anchor: str = "cloud",
+                 flagged_first: bool = False) -> None:
         super().__init__()
         self.cloud = PointCloudEncoder(num_features, cloud_width)
         parts = 4 * (num_features - 1)  # per part flag: its points' centroid offset (3) and presence (1)
@@ -187,7 +188,7 @@ class BCPolicy(nn.Module):
         self.num_features, self.num_joints, self.modes, self.horizon = num_features, num_joints, modes, horizon
         if anchor not in ("cloud", "part"):
             raise ValueError(f"anchor must be 'cloud' or 'part', got {anchor!r}")
-        self.layout, self.anchor = layout, anchor
+        self.layout, self.anchor, self.flagged_first = layout, anchor, bool(flagged_first)
 
     def fit_normalisation(self, points: torch.Tensor, features: torch.Tensor, qpos: torch.Tensor,
                           actions: torch.Tensor) -> None:
@@ -254,12 +255,13 @@ class Training:
 
 def train(frames: Frames, *, steps: int = 2000, batch: int = 128, lr: float = 1e-3, seed: int = 0,
           occlusion: float = 0.5, layout: bool = False, anchor: str = "cloud", qpos_noise: float = QPOS_NOISE,
-          qpos_dropout: float = QPOS_DROPOUT, progress: bool = True, log_every: int = 50,
-          desc: str = "bc") -> Training:
+          qpos_dropout: float = QPOS_DROPOUT, flagged_first: bool = False, progress: bool = True,
+          log_every: int = 50, desc: str = "bc") -> Training:
     """Fit a :class:`BCPolicy` on ``frames`` (10 % of the episodes held out for the
     validation figure: the median absolute joint-target error, mm for the wrist's
     translation and degrees for the rest). ``layout``, ``anchor``: see :class:`BCPolicy`;
-    ``qpos_noise``, ``qpos_dropout``: the joint-input augmentation (module docstring)."""
+    ``qpos_noise``, ``qpos_dropout``: the joint-input augmentation (module docstring);
+    ``flagged_first``: :func:`kite_agents.pointnet.subsample`'s rule, kept in the policy for its runner."""
     torch.manual_seed(seed)
     generator = torch.Generator().manual_seed(seed)
     rng = np.random.default_rng(seed)
@@ -270,7 +272,8 @@ def train(frames: Frames, *, steps: int = 2000, batch: int = 128, lr: float = 1e
     points, features = torch.from_numpy(frames.points), torch.from_numpy(frames.features)
     qpos, actions = torch.from_numpy(frames.qpos), torch.from_numpy(frames.actions)
     n = points.shape[1]
-    policy = BCPolicy(features.shape[-1], qpos.shape[-1], horizon=HORIZON, layout=layout, anchor=anchor)
+    policy = BCPolicy(features.shape[-1], qpos.shape[-1], horizon=HORIZON, layout=layout, anchor=anchor,
+                      flagged_first=flagged_first)
     targets = torch.from_numpy(chunks(frames.actions, frames.episode, policy.horizon))
     sample = torch.from_numpy(rng.choice(train_idx, size=min(4096, len(train_idx)), replace=False))
     policy.fit_normalisation(points[sample], features[sample], qpos[sample], actions[sample])
@@ -282,7 +285,7 @@ def train(frames: Frames, *, steps: int = 2000, batch: int = 128, lr: float = 1e
     bar = tqdm(range(steps), desc=desc, disable=not progress)
     for step in bar:
         idx = torch.from_numpy(rng.choice(train_idx, size=batch))
-        sub = torch.randint(0, n, (batch, TRAIN_POINTS), generator=generator)
+        sub = subsample(features[idx], TRAIN_POINTS, generator, flagged_first)
         p, f = occlude(points[idx[:, None], sub], features[idx[:, None], sub], generator, probability=occlusion)
         noise = qpos_noise * torch.randn(batch, qpos.shape[-1], generator=generator)
         blank = (torch.rand(batch, 1, generator=generator) < qpos_dropout).float()
@@ -298,7 +301,7 @@ def train(frames: Frames, *, steps: int = 2000, batch: int = 128, lr: float = 1e
     if len(val_idx):
         with torch.no_grad():
             v = torch.from_numpy(val_idx[:2000])
-            sub = torch.randint(0, n, (len(v), TRAIN_POINTS), generator=generator)
+            sub = subsample(features[v], TRAIN_POINTS, generator, flagged_first)
             error = (policy(points[v[:, None], sub], features[v[:, None], sub], qpos[v]) - actions[v]).abs()
         result.validation = {"held_out_frames": len(v),
                              "wrist_translation_median_mm": float(1000 * error[:, :3].median()),
@@ -310,7 +313,7 @@ def train(frames: Frames, *, steps: int = 2000, batch: int = 128, lr: float = 1e
 def save(policy: BCPolicy, folder: Path, name: str, metadata: dict[str, Any]) -> Path:
     meta = {"bc_version": BC_VERSION, "num_features": policy.num_features, "num_joints": policy.num_joints,
             "modes": policy.modes, "horizon": policy.horizon, "layout": policy.layout,
-            "anchor": policy.anchor,
+            "anchor": policy.anchor, "flagged_first": policy.flagged_first,
             **metadata}
     return checkpoints.save(folder, name, {"policy": policy}, meta)
 
@@ -336,7 +339,7 @@ def policy_for(meta: dict[str, Any]) -> BCPolicy:
     from before the layout and anchor options have neither)."""
     return BCPolicy(int(meta["num_features"]), int(meta["num_joints"]), modes=int(meta["modes"]),
                     horizon=int(meta["horizon"]), layout=bool(meta.get("layout", False)),
-                    anchor=str(meta.get("anchor", "cloud")))
+                    anchor=str(meta.get("anchor", "cloud")), flagged_first=bool(meta.get("flagged_first", False)))
 
 
 class BCRunner:
@@ -375,7 +378,7 @@ class BCRunner:
     def _query(self, observation: dict[str, np.ndarray], qpos: np.ndarray) -> np.ndarray:
         """The best-scored chunk (H, n) of joint targets for this observation."""
         points, features = observation["point_cloud"], observation["point_features"]
-        pick = self._rng.choice(len(points), size=min(TRAIN_POINTS, len(points)), replace=False)
+        pick = pick_points(features, TRAIN_POINTS, self._rng, self.policy.flagged_first)
         p = torch.as_tensor(points[pick], dtype=torch.float32)[None]
         f = torch.as_tensor(features[pick], dtype=torch.float32)[None]
         q = torch.as_tensor(qpos, dtype=torch.float32)[None]

@@ -38,7 +38,7 @@ def train_command(args: argparse.Namespace) -> int:
         raise SystemExit(f"kite-baselines: --demos must be 1..{MAX_SOURCE_DEMOS}, got {args.demos}")
     task, source = _task(args.task), kite_envs.embodiments.load(args.source).name
     recipe = {"layout": args.layout, "anchor": args.anchor, "qpos_noise": args.qpos_noise,
-              "qpos_dropout": args.qpos_dropout}
+              "qpos_dropout": args.qpos_dropout, "flagged_first": args.flagged_first}
     if not 0 <= args.qpos_dropout <= 1 or args.qpos_noise < 0:
         raise SystemExit("kite-baselines: --qpos-noise must be >= 0 and --qpos-dropout within 0..1")
     if not args.action_noise >= 0:
@@ -100,6 +100,9 @@ def build_parser() -> argparse.ArgumentParser:
     recipe.add_argument("--layout", action="store_true", help="add the cloud's layout direction to the input")
     recipe.add_argument("--anchor", choices=("cloud", "part"), default="cloud",
                         help="wrist x, y relative to the cloud's centre or to the flagged part (default %(default)s)")
+    recipe.add_argument("--flagged-first", action="store_true",
+                        help="every point of the flagged part (the next key, the pump head) in each cloud "
+                             "subsample, the rest at random (default: all at random)")
     recipe.add_argument("--action-noise", type=float, default=0.0, metavar="M",
                         help="joint_bc: train on demonstrations recorded with this much noise (m) injected into the "
                              "executed wrist targets, the expert's targets as labels (DART; kite_envs.demos.ActionNoise); "

@@ -7,6 +7,7 @@ beside the feature so heads can predict world positions as offsets from it.
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 from torch import nn
 
@@ -58,3 +59,30 @@ def occlude(points: torch.Tensor, features: torch.Tensor, generator: torch.Gener
     index = torch.multinomial(keep_weight, n, replacement=True, generator=generator)
     rows = torch.arange(batch)[:, None]
     return points[rows, index], features[rows, index]
+
+
+def subsample(features: torch.Tensor, size: int, generator: torch.Generator, flagged_first: bool) -> torch.Tensor:
+    """(B, size) indices into each of B clouds (``features`` (B, N, F), column 0 real
+    points, column 1 the first part flag) for a training step: drawn at random with
+    replacement, or with ``flagged_first`` every point of the first flagged part first (the
+    next key, the pump head) and the rest at random without replacement (``size`` <= N).
+    KeyboardPress's next key is a median 8 points of 512, so a random 256 holds about 4 of
+    them, and a centroid read from them wanders by millimetres from one draw to the next on
+    a key 15 mm across."""
+    batch, n = features.shape[:2]
+    if not flagged_first:
+        return torch.randint(0, n, (batch, size), generator=generator)
+    flagged = (features[..., 0] * features[..., 1] > 0).float() if features.shape[-1] > 1 else 0.0
+    keys = torch.rand(batch, n, generator=generator) + flagged
+    return keys.topk(min(size, n), dim=1).indices
+
+
+def pick_points(features: np.ndarray, size: int, rng: np.random.Generator, flagged_first: bool) -> np.ndarray:
+    """(min(size, N),) distinct indices into one cloud (``features`` (N, F)) for a run-time
+    query: at random, or with ``flagged_first`` the first flagged part's points first (as
+    :func:`subsample` draws them in training)."""
+    n = len(features)
+    if not flagged_first:
+        return rng.choice(n, size=min(size, n), replace=False)
+    flagged = features[:, 0] * features[:, 1] > 0 if features.shape[-1] > 1 else np.zeros(n, bool)
+    return np.argsort(-(rng.random(n) + flagged), kind="stable")[:min(size, n)]

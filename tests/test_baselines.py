@@ -147,6 +147,29 @@ def test_bc_reads_the_flagged_part_and_the_layout_from_the_cloud():
         np.testing.assert_allclose(turned, expected, atol=1e-5)  # a half turn reads the same
 
 
+def test_flagged_first_subsamples_hold_every_point_of_the_flagged_part():
+    """With ``flagged_first`` every subsample (training's and the runner's) holds all the
+    flagged key's points, so the part anchor reads the same centroid on every draw; the
+    rest are distinct random points. Drawn at random, 256 of 512 hold about half of them."""
+    import torch
+    from kite_agents.pointnet import pick_points, subsample
+    features = np.zeros((512, 2), np.float32)
+    features[:, 0] = 1
+    features[100:108, 1] = 1  # a key of 8 points, the median on KeyboardPress
+    generator = torch.Generator().manual_seed(0)
+    batch = torch.from_numpy(np.repeat(features[None], 16, axis=0))
+    rows = subsample(batch, bc.TRAIN_POINTS, generator, flagged_first=True)
+    assert rows.shape == (16, bc.TRAIN_POINTS)
+    for row in rows.numpy():
+        assert set(range(100, 108)) <= set(row) and len(set(row)) == bc.TRAIN_POINTS
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        pick = pick_points(features, bc.TRAIN_POINTS, rng, flagged_first=True)
+        assert set(range(100, 108)) <= set(pick) and len(set(pick)) == bc.TRAIN_POINTS
+    at_random = [len(set(range(100, 108)) & set(pick_points(features, bc.TRAIN_POINTS, rng, False))) for _ in range(20)]
+    assert min(at_random) < 8  # the draw the option replaces misses some of the key
+
+
 def test_bc_runner_executes_part_of_each_chunk_before_re_planning():
     import torch
     torch.manual_seed(0)
