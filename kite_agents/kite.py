@@ -25,6 +25,7 @@ from kite_agents.checkpoints import combined_digest
 from kite_agents.encoder import ContactEncoder
 from kite_agents.models import load_deployment, load_policy
 from kite_agents.pacing import WAIT_MM, WAIT_STEPS, HandPacing
+from kite_agents.pointnet import pick_points
 from kite_agents.policy import IntentPolicy
 
 POLICY_POINTS = 256  # points of the cloud pi reads per step (a seeded subset; it was trained on 256)
@@ -49,7 +50,7 @@ class PolicyLoop:
     def step(self, observation: dict[str, np.ndarray]) -> torch.Tensor:
         """pi's patches (1, K, 8) for this observation; ``self.z`` becomes E(patches)."""
         points, features = observation["point_cloud"], observation["point_features"]
-        pick = self._rng.choice(len(points), size=min(POLICY_POINTS, len(points)), replace=False)
+        pick = pick_points(features, POLICY_POINTS, self._rng, self.policy.flagged_first)
         p = torch.as_tensor(points[pick], dtype=torch.float32)[None]
         f = torch.as_tensor(features[pick], dtype=torch.float32)[None]
         patches = self.policy.patches(p, f, self.z)

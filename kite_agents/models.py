@@ -254,7 +254,8 @@ def load_policy(task: str, source: str, encoder_digest: str | None = None, targe
         raise checkpoints.CheckpointError(
             f"{path} was trained against another intent encoder; retrain it: "
             f"kite-train policy --task {task} --source {source}")
-    policy = IntentPolicy(int(meta["num_features"]), anchored=bool(meta.get("anchored", False)))
+    policy = IntentPolicy(int(meta["num_features"]), anchored=bool(meta.get("anchored", False)),
+                          flagged_first=bool(meta.get("flagged_first", False)))
     policy.load_state_dict(groups["policy"])
     return policy.eval(), meta, digest
 

@@ -24,12 +24,13 @@ class IntentPolicy(nn.Module):
     """pi for clouds with ``num_features`` flag columns (1 + the task's parts)."""
 
     def __init__(self, num_features: int, width: int = 256, cloud_width: int = 128,
-                 intent_dim: int = INTENT_DIM, anchored: bool = False) -> None:
+                 intent_dim: int = INTENT_DIM, anchored: bool = False, flagged_first: bool = False) -> None:
         super().__init__()
         self.cloud = PointCloudEncoder(num_features, cloud_width)
         self.head = mlp([cloud_width + intent_dim, width, width, MAX_PATCHES * PATCH_DIM])
         self.num_features = num_features
         self.anchored = anchored
+        self.flagged_first = bool(flagged_first)  # how its clouds are subsampled (kite_agents.pointnet.subsample)
         if anchored:
             # Per point and patch slot, a score: each centroid is the softmax-weighted mean
             # of the cloud's points plus the head's offset, so "touch there" can point at

@@ -192,7 +192,7 @@ def train_policy_command(args: argparse.Namespace) -> int:
     result = train_policy.train(frames, encoder, steps=steps, seed=args.seed, initial=initial,
                                 lr=FINETUNE_LR if n_target else 1e-3, anchored=args.head == "anchored",
                                 occlusion=args.occlusion, emphasis=emphasis,
-                                emphasis_share=TARGET_SHARE if n_target else 0.0)
+                                emphasis_share=TARGET_SHARE if n_target else 0.0, flagged_first=args.flagged_first)
     what = (f"fine-tuned on {n_target} {target} demonstrations beside {args.demos} {source} ones" if n_target
             else "trained")
     print(f"{what}: pi for {task} from {source} ({result.episodes} episodes, {result.frames} frames) "
@@ -204,7 +204,8 @@ def train_policy_command(args: argparse.Namespace) -> int:
             "encoder_sha256": encoder_digest, "validation": result.validation,
             "target": target, "target_demos": n_target, "anchored": bool(result.policy.anchored),
             "target_share": TARGET_SHARE if n_target else 0.0,
-            "occlusion": args.occlusion, "let_up": args.let_up}
+            "occlusion": args.occlusion, "let_up": args.let_up,
+            "flagged_first": bool(result.policy.flagged_first)}
     name = checkpoints.policy_file(task, source, target, n_target)
     path = checkpoints.save(out, name, {"policy": result.policy}, meta)
     print(f"wrote {path}")
@@ -246,6 +247,9 @@ def build_parser() -> argparse.ArgumentParser:
                      help="which demonstrated contacts moving out along their normals the labels follow out "
                      "instead of pushing in: presses only (default; a grasp is squeezed however its contacts "
                      "move) or all (the rule the shipped BottlePump pis were trained with)")
+    pol.add_argument("--flagged-first", action="store_true",
+                     help="every point of the flagged part (the next key, the pump head) in each cloud subsample pi "
+                     "reads, in training and at run time, the rest at random (default: all at random)")
     pol.add_argument("--occlusion", type=float, default=0.5, metavar="P",
                      help="share of training clouds with a random 2-6 cm blob of points dropped, as a link "
                      "in the line of sight would (occlusion augmentation; 0: none; default 0.5)")

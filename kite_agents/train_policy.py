@@ -21,7 +21,7 @@ from tqdm import tqdm
 
 from kite_agents.encoder import ContactEncoder, patch_error_mm, set_loss
 from kite_agents.labels import episode_labels, frame_patches
-from kite_agents.pointnet import occlude
+from kite_agents.pointnet import occlude, subsample
 from kite_agents.policy import IntentPolicy
 
 PATCH_WEIGHT = 0.1
@@ -86,7 +86,8 @@ def held_out_episodes(episodes: np.ndarray, seed: int) -> np.ndarray:
 def train(frames: Frames, encoder: ContactEncoder, *, steps: int = 3000, batch: int = 128, lr: float = 1e-3,
           seed: int = 0, occlusion: float = 0.5, progress: bool = True, log_every: int = 50,
           initial: IntentPolicy | None = None, anchored: bool = True,
-          emphasis: np.ndarray | None = None, emphasis_share: float = 0.0) -> PolicyTraining:
+          emphasis: np.ndarray | None = None, emphasis_share: float = 0.0,
+          flagged_first: bool = False) -> PolicyTraining:
     """Fit pi on ``frames`` (10 % of the episodes held out for the validation figures;
     none with a single episode). ``initial``: fine-tune this policy (a copy) instead of
     starting from scratch. ``emphasis`` (S,) bool: frames drawn as ``emphasis_share`` of
@@ -117,7 +118,8 @@ def train(frames: Frames, encoder: ContactEncoder, *, steps: int = 3000, batch: 
             patches[..., 3:6] + 0.1 * torch.randn(patches[..., 3:6].shape, generator=generator), dim=-1)
         return torch.cat([centre, normal, patches[..., 6:]], dim=-1) * present
     z_std = z_label.std(dim=0).clamp(min=1e-3)
-    policy = IntentPolicy(frames.features.shape[-1], anchored=initial.anchored if initial is not None else anchored)
+    policy = IntentPolicy(frames.features.shape[-1], anchored=initial.anchored if initial is not None else anchored,
+                          flagged_first=initial.flagged_first if initial is not None else flagged_first)
     if initial is not None:
         policy.load_state_dict(initial.state_dict())
     optimiser = torch.optim.Adam(policy.parameters(), lr=lr)
@@ -134,7 +136,7 @@ def train(frames: Frames, encoder: ContactEncoder, *, steps: int = 3000, batch: 
                                                    rng.choice(emphasis_idx, size=n_emphasis)]))
         else:
             idx = torch.from_numpy(rng.choice(train_idx, size=batch))
-        sub = torch.randint(0, n, (batch, TRAIN_POINTS), generator=generator)
+        sub = subsample(features[idx], TRAIN_POINTS, generator, policy.flagged_first)
         rows = idx[:, None]
         p, f = points[rows, sub], features[rows, sub]
         p, f = occlude(p, f, generator, probability=occlusion)

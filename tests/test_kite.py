@@ -159,6 +159,35 @@ def test_every_shipped_policy_loads_against_the_shipped_encoder(monkeypatch, tmp
         assert all(p.dtype == torch.float32 for p in policy.parameters())  # float16 files load as float32
 
 
+def test_a_pi_trained_on_flagged_first_subsamples_reads_every_flagged_point_at_run_time(monkeypatch, tmp_path):
+    """A pi trained with ``--flagged-first`` keeps the rule in its checkpoint, and its loop
+    then puts every point of the next key into each 256-point subsample (the shipped
+    KeyboardPress pi of the Barrett hand); one trained without draws them at random."""
+    from kite_agents.kite import PolicyLoop
+    from kite_agents.models import load_policy
+    monkeypatch.setenv("KITE_DATA_DIR", str(tmp_path))
+    encoder, _readout, digest = load_encoder()
+    env = gym.make("KITE/KeyboardPress-BarrettHand-v0")
+    obs, _ = env.reset(seed=10_000_000)
+    flagged = int((obs["point_features"][:, 0] * obs["point_features"][:, 1] > 0).sum())
+    assert 0 < flagged < 64
+    seen = {}
+    for source in ("BarrettHand", "WujiHand"):
+        policy, meta, _ = load_policy("KeyboardPress", source, digest)
+        assert policy.flagged_first == bool(meta.get("flagged_first", False)) == (source == "BarrettHand")
+        loop = PolicyLoop(policy, encoder)
+        counts = []
+        original = policy.patches
+        monkeypatch.setattr(policy, "patches", lambda p, f, z: counts.append(int((f[0, :, 1] > 0).sum())) or original(p, f, z))
+        for seed in range(4):
+            loop.reset(seed)
+            loop.step(obs)
+        seen[source] = counts
+    assert seen["BarrettHand"] == [flagged] * 4
+    assert min(seen["WujiHand"]) < flagged  # drawn at random, some of the key is left out
+    env.close()
+
+
 def test_shipped_checkpoints_stay_within_20_mb():
     # the issue's budget for what `pip install` carries (decoders, E, every shipped pi)
     total = sum(p.stat().st_size for p in Path(checkpoints.SHIPPED_DIR).glob("*.safetensors"))
