@@ -271,7 +271,6 @@ def train(frames: Frames, *, steps: int = 2000, batch: int = 128, lr: float = 1e
     train_idx, val_idx = np.flatnonzero(~is_val), np.flatnonzero(is_val)
     points, features = torch.from_numpy(frames.points), torch.from_numpy(frames.features)
     qpos, actions = torch.from_numpy(frames.qpos), torch.from_numpy(frames.actions)
-    n = points.shape[1]
     policy = BCPolicy(features.shape[-1], qpos.shape[-1], horizon=HORIZON, layout=layout, anchor=anchor,
                       flagged_first=flagged_first)
     targets = torch.from_numpy(chunks(frames.actions, frames.episode, policy.horizon))
@@ -336,7 +335,7 @@ def load(name: str, train_command: str, agent: str, task: str, source: str | Non
 
 def policy_for(meta: dict[str, Any]) -> BCPolicy:
     """An untrained :class:`BCPolicy` shaped as a checkpoint's metadata says (checkpoints
-    from before the layout and anchor options have neither)."""
+    from before the layout, anchor and flagged-first options have none of them)."""
     return BCPolicy(int(meta["num_features"]), int(meta["num_joints"]), modes=int(meta["modes"]),
                     horizon=int(meta["horizon"]), layout=bool(meta.get("layout", False)),
                     anchor=str(meta.get("anchor", "cloud")), flagged_first=bool(meta.get("flagged_first", False)))

@@ -126,7 +126,6 @@ def train(frames: Frames, encoder: ContactEncoder, *, steps: int = 3000, batch: 
     schedule = torch.optim.lr_scheduler.OneCycleLR(optimiser, max_lr=lr, total_steps=steps,
                                                    pct_start=max(0.05, 2.0 / steps))  # >= 2 warm-up steps: short runs work
     result = PolicyTraining(policy, episodes=len(episodes), frames=len(labels))
-    n = points.shape[1]
     start = time.perf_counter()
     bar = tqdm(range(steps), desc="policy", disable=not progress)
     for step in bar:
