@@ -33,8 +33,9 @@ POLICY_POINTS = 256  # points of the cloud pi reads per step (a seeded subset; i
 
 class PolicyLoop:
     """pi run closed loop: its own previous latent z_{t-1} (E of no contacts at an episode
-    start) and a cloud subsample seeded by the episode seed. Sees only the cloud and its
-    part flags (:data:`POLICY_POINTS` points), never ``qpos``."""
+    start) and a cloud subsample seeded by the episode seed (with every flagged point in it
+    for a pi trained ``--flagged-first``). Sees only the cloud and its part flags
+    (:data:`POLICY_POINTS` points), never ``qpos``."""
 
     def __init__(self, policy: IntentPolicy, encoder: ContactEncoder) -> None:
         self.policy, self.encoder = policy, encoder
